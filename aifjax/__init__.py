@@ -1,0 +1,1 @@
+"""aifjax: a pure-functional JAX core for active inference."""
