@@ -1,0 +1,189 @@
+"""Reference-compatible active-inference controller (SPEC 6.2): the published decisions, exactly.
+
+Float64 is required (the 1e-300 guards underflow in float32); the caller enables x64. Per tick, with
+the carried prior p (D, S) and observation o_d = (n_d, co2_d / 1000, B_d):
+
+1. l = Eq. 7 log preference, l -= max(l), l /= |min(l)|.
+2. r_d = softmax_j(log N(o_d; mu_j, Sigma_j) + log(p_dj + 1e-300)).
+3. One-step score E(b, q, w): g^a_d = b_d T^a_d (not normalised), s^a_d = g^a_d . l,
+   D = w_NS + w_EW + 1e-300, PV_NS = (w_NS s^NS_NS + w_EW s^NS_EW) / D and, crossed as published,
+   PV_EW = (w_EW s^EW_NS + w_NS s^EW_EW) / D, both divided by |PV_NS + PV_EW + 1e-300|;
+   KL_a = sum c(g^a) (log c(g^a) - log c(q)), c = clip(., 1e-6, 1), both divided by
+   |KL_NS + KL_EW + 1e-300|; E_a = -PV_a - lambda KL_a (lambda = 0.5).
+4. R(a0) = sum_t gamma^t E_{a_t}(b_t, q_t, w_t) over the greedy rollout b_0 = r, q_0 = p, w_0 = n,
+   b_{t+1} = q_{t+1} = normalise(g^{a_t}), a_{t+1} = NS iff E_NS <= E_EW,
+   w_{t+1} = (b_NS . MEANS[:, 0], b_EW . MEANS[:, 0]).
+5. Decide NS iff R(NS) <= R(EW); the light is set at every tick.
+6. Next prior: normalise(r_d T^decision_d).
+
+Shapes: D = 2 directions, A = 2 actions, S states.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from aifjax.traffic.controller import Controller
+from aifjax.traffic.model import TrafficModel, gaussian_log_pdf, log_preference, transitions
+from aifjax.traffic.model import observation_matrix as _observation_matrix
+from aifjax.traffic.types import ACTION_EW_GREEN, ACTION_NS_GREEN, Observation
+
+Array = jax.Array
+
+_GUARD = 1e-300
+_CLIP = 1e-6
+
+
+class ReferenceState(NamedTuple):
+    prior: Array  # (D, S) carried prior, pre-observation
+
+
+class AIFTrace(NamedTuple):
+    """One decision of an AIF controller (SPEC 6.4). Index a = first action (0 NS, 1 EW).
+
+    ``pv``, ``ev`` are the discounted sums along the policy that starts with a, so that
+    G = -(pv + lam * ev) exactly; ``pv_first``, ``ev_first`` are the first step's terms.
+    """
+
+    posterior: Array  # (D, S) belief after this tick's observation
+    predicted: Array  # (A, D, S) one-step predicted belief under each first action
+    pv_first: Array  # (A,)
+    ev_first: Array  # (A,)
+    pv: Array  # (A,)
+    ev: Array  # (A,)
+    G: Array  # (A,) expected free energy per first action; the decision is its argmin
+    lam: Array  # () weight of ev in G
+    action: Array  # () int32 decision
+
+
+def reference_preference(model: TrafficModel) -> Array:
+    """(S,) SPEC 6.2 step 1: Eq. 7, shifted to max 0 and scaled so that min = -1."""
+    l = log_preference(model)
+    l = l - jnp.max(l)
+    return l / jnp.abs(jnp.min(l))
+
+
+def one_step(
+    belief: Array, comparison: Array, weights: Array, l: Array, trans: Array, lam: Array
+) -> tuple[Array, Array, Array, Array]:
+    """SPEC 6.2 step 3 for both actions: returns (E (A,), g (A, D, S), PV (A,), KL (A,))."""
+    g = jnp.einsum("ds,adst->adt", belief, trans)
+    s = g @ l  # (A, D)
+    w_ns, w_ew = weights[0], weights[1]
+    denom = w_ns + w_ew + _GUARD
+    pv_ns = (w_ns / denom) * s[0, 0] + (w_ew / denom) * s[0, 1]
+    pv_ew = (w_ew / denom) * s[1, 0] + (w_ns / denom) * s[1, 1]  # crossed, as published
+    norm = jnp.abs(pv_ns + pv_ew + _GUARD)
+    pv = jnp.stack([pv_ns / norm, pv_ew / norm])
+    cg = jnp.clip(g, _CLIP, 1.0)
+    cq = jnp.clip(comparison, _CLIP, 1.0)
+    kl = jnp.sum(cg * (jnp.log(cg) - jnp.log(cq)[None]), axis=(1, 2))
+    kl = kl / jnp.abs(kl[0] + kl[1] + _GUARD)
+    return -pv - lam * kl, g, pv, kl
+
+
+class _Carry(NamedTuple):
+    belief: Array
+    comparison: Array
+    action: Array
+    weights: Array
+    G: Array
+    pv: Array
+    kl: Array
+
+
+def rollout(
+    model: TrafficModel,
+    posterior: Array,
+    prior: Array,
+    weights: Array,
+    first_action: Array,
+    horizon: int,
+) -> tuple[Array, Array, Array]:
+    """SPEC 6.2 step 4: (G, discounted PV sum, discounted KL sum) of the greedy rollout."""
+    l = reference_preference(model)
+    trans = transitions(model)
+    count_means = model.means[:, 0]
+
+    def body(carry: _Carry, t: Array) -> tuple[_Carry, None]:
+        e, g, pv, kl = one_step(carry.belief, carry.comparison, carry.weights, l, trans, model.lam)
+        disc = model.gamma**t
+        a = carry.action
+        nxt = g[a]
+        nxt = nxt / jnp.sum(nxt, axis=1, keepdims=True)
+        greedy = jnp.where(e[0] <= e[1], ACTION_NS_GREEN, ACTION_EW_GREEN).astype(jnp.int32)
+        return _Carry(
+            belief=nxt,
+            comparison=nxt,
+            action=greedy,
+            weights=nxt @ count_means,
+            G=carry.G + disc * e[a],
+            pv=carry.pv + disc * pv[a],
+            kl=carry.kl + disc * kl[a],
+        ), None
+
+    zero = jnp.zeros((), posterior.dtype)
+    init = _Carry(posterior, prior, jnp.asarray(first_action, jnp.int32), weights, zero, zero, zero)
+    out, _ = jax.lax.scan(body, init, jnp.arange(horizon))
+    return out.G, out.pv, out.kl
+
+
+def posterior(model: TrafficModel, prior: Array, obs: Observation) -> Array:
+    """(D, S) SPEC 6.2 step 2, with the published 1e-300 guard and max-shift."""
+    o = _observation_matrix(model, obs.count, obs.co2, obs.bus)
+    loglik = jax.vmap(lambda x: gaussian_log_pdf(model, x))(o)
+    logpost = loglik + jnp.log(prior + _GUARD)
+    logpost = logpost - jnp.max(logpost, axis=1, keepdims=True)
+    post = jnp.exp(logpost)
+    return post / jnp.sum(post, axis=1, keepdims=True)
+
+
+def _check_obs(name: str, obs: Observation) -> None:
+    for field in ("count", "co2", "bus"):
+        shape = jnp.shape(getattr(obs, field))
+        if shape != (2,):
+            raise ValueError(f"{name}: obs.{field} must have shape (2,), got {shape}")
+
+
+def make_aif_reference(horizon: int = 500) -> Controller:
+    """The SPEC 6.2 controller; params is a `TrafficModel` (float64), state a `ReferenceState`."""
+    if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
+        raise ValueError(f"aif_reference: horizon must be an integer >= 1, got {horizon!r}")
+
+    def init(params: TrafficModel) -> ReferenceState:
+        return ReferenceState(prior=jnp.asarray(params.initial_belief))
+
+    def step(
+        params: TrafficModel, state: ReferenceState, obs: Observation, key: Array
+    ) -> tuple[ReferenceState, Array, AIFTrace]:
+        del key  # deterministic
+        _check_obs("aif_reference", obs)
+        r = posterior(params, state.prior, obs)
+        weights = jnp.asarray(obs.count).astype(r.dtype)
+        actions = jnp.arange(2, dtype=jnp.int32)
+        G, pv, kl = jax.vmap(lambda a: rollout(params, r, state.prior, weights, a, horizon))(
+            actions
+        )
+        action = jnp.where(G[0] <= G[1], ACTION_NS_GREEN, ACTION_EW_GREEN).astype(jnp.int32)
+        trans = transitions(params)
+        l = reference_preference(params)
+        _, g, pv0, kl0 = one_step(r, state.prior, weights, l, trans, params.lam)
+        predicted = g / jnp.sum(g, axis=2, keepdims=True)
+        nxt = predicted[action]
+        trace = AIFTrace(
+            posterior=r,
+            predicted=predicted,
+            pv_first=pv0,
+            ev_first=kl0,
+            pv=pv,
+            ev=kl,
+            G=G,
+            lam=jnp.asarray(params.lam, r.dtype),
+            action=action,
+        )
+        return ReferenceState(prior=nxt), action, trace
+
+    return Controller(name="aif_reference", light_policy="every_tick", init=init, step=step)

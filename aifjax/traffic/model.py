@@ -1,0 +1,275 @@
+"""The paper's generative model as a validated pytree (SPEC 6.1), built from a plain dict.
+
+No I/O here: `model_from_dict` takes the dict a TOML file parses into (``benchmarks.common`` does the
+file loading) and returns a `TrafficModel` whose leaves are arrays, plus the per-mode settings as
+frozen dataclasses (structure, closed over by the controllers). Errors name the offending field.
+
+Shapes: D = 2 directions (NS, EW), A = 2 actions, S = 6 states, O = 3 observation dimensions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from aifjax.traffic.types import NUM_ACTIONS
+
+Array = jax.Array
+
+NUM_DIRECTIONS = 2
+DIRECTION_NAMES = ("NS", "EW")
+MI_ESTIMATORS = ("kl", "bhattacharyya", "mid")
+
+
+class TrafficModel(NamedTuple):
+    """Per-direction generative model (SPEC 6.1). Leaves only; sizes follow from the shapes."""
+
+    means: Array  # (S, O) likelihood means, o | s_j ~ N(means[j], sigmas[j])
+    sigmas: Array  # (S, O, O) likelihood covariances
+    initial_belief: Array  # (D, S)
+    t_red: Array  # (D, S, S) row = from state, for the direction that has red
+    t_green: Array  # (D, S, S) for the direction that has green
+    pref_mean: Array  # (O,) mu*
+    pref_cov: Array  # (O, O) Sigma*
+    gamma: Array  # () discount
+    lam: Array  # () weight of the epistemic term (lambda)
+    co2_scale: Array  # () multiplies the bridge's CO2 (mg/s) into the model's unit (g/s)
+
+
+@dataclasses.dataclass(frozen=True)
+class ReferenceSettings:
+    """Structure of the reference-compatible mode (SPEC 6.2)."""
+
+    horizon: int = 500
+
+
+@dataclasses.dataclass(frozen=True)
+class PaperSettings:
+    """Structure of the paper-faithful mode (SPEC 6.3)."""
+
+    horizon: int = 500
+    depth: int = 1
+    rescale: bool = False
+    mi_estimator: str = "kl"
+
+    def __post_init__(self) -> None:
+        _check_int("modes.aif.horizon", self.horizon, 1)
+        _check_int("modes.aif.depth", self.depth, 1)
+        if self.depth > min(self.horizon, 12):
+            raise ValueError(
+                f"modes.aif.depth must be <= min(horizon, 12), got {self.depth} "
+                f"(horizon {self.horizon})"
+            )
+        if not isinstance(self.rescale, bool):
+            raise ValueError(f"modes.aif.rescale must be a bool, got {self.rescale!r}")
+        if self.mi_estimator not in MI_ESTIMATORS:
+            raise ValueError(
+                f"modes.aif.mi_estimator must be one of {MI_ESTIMATORS}, got {self.mi_estimator!r}"
+            )
+
+
+@dataclasses.dataclass(frozen=True)
+class FitSettings:
+    """Count regime edges for fitting a model from labelled ticks (SPEC 6.1)."""
+
+    count_bin_edges: tuple[float, ...] = (0.0, 6.0, 12.0, 18.0, 24.0, 32.0, 1.0e9)
+
+    def __post_init__(self) -> None:
+        edges = np.asarray(self.count_bin_edges, dtype=float)
+        if edges.ndim != 1 or edges.size < 2 or not np.all(np.diff(edges) > 0):
+            raise ValueError(
+                f"fit.count_bin_edges must be a strictly increasing list of >= 2 numbers, "
+                f"got {self.count_bin_edges!r}"
+            )
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelSpec:
+    """Everything a model file holds: the pytree and the settings of each mode."""
+
+    name: str
+    states: tuple[str, ...]
+    model: TrafficModel
+    reference: ReferenceSettings
+    paper: PaperSettings
+    fit: FitSettings
+
+
+def _check_int(field: str, value: Any, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"{field} must be an integer >= {minimum}, got {value!r}")
+
+
+def _array(d: Mapping[str, Any], key: str, prefix: str, shape: tuple[int, ...]) -> np.ndarray:
+    field = f"{prefix}.{key}"
+    if key not in d:
+        raise KeyError(f"model field {field!r} is missing")
+    try:
+        arr = np.asarray(d[key], dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"model field {field!r} is not a numeric array: {err}") from err
+    if arr.shape != shape:
+        raise ValueError(f"model field {field!r} must have shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"model field {field!r} has non-finite entries")
+    return arr
+
+
+def _scalar(d: Mapping[str, Any], key: str, prefix: str, lo: float, hi: float) -> float:
+    field = f"{prefix}.{key}"
+    if key not in d:
+        raise KeyError(f"model field {field!r} is missing")
+    value = d[key]
+    if isinstance(value, bool) or not isinstance(value, int | float) or not lo <= value <= hi:
+        raise ValueError(f"model field {field!r} must be a number in [{lo}, {hi}], got {value!r}")
+    return float(value)
+
+
+def _check_stochastic(field: str, arr: np.ndarray) -> None:
+    if np.any(arr < 0) or not np.allclose(arr.sum(axis=-1), 1.0, atol=1e-9):
+        raise ValueError(f"model field {field!r}: rows must be non-negative and sum to 1")
+
+
+def _check_spd(field: str, cov: np.ndarray) -> None:
+    if not np.allclose(cov, np.swapaxes(cov, -1, -2), atol=1e-12):
+        raise ValueError(f"model field {field!r} must be symmetric")
+    if np.any(np.linalg.eigvalsh(cov) <= 0):
+        raise ValueError(f"model field {field!r} must be positive definite")
+
+
+def model_from_dict(d: Mapping[str, Any]) -> ModelSpec:
+    """Validates a parsed model file (see configs/models/paper.toml) into a `ModelSpec`.
+
+    Arrays are float64 numpy-backed jax arrays only if x64 is enabled; otherwise jax's default
+    float. The numpy values are exactly those of the file.
+    """
+    if "model" not in d:
+        raise KeyError("model field 'model' is missing")
+    m = d["model"]
+    states = tuple(m.get("states", ()))
+    if not states or not all(isinstance(s, str) for s in states):
+        raise ValueError(f"model field 'model.states' must be a list of names, got {states!r}")
+    num_states = len(states)
+    means = _array(m, "means", "model", (num_states, 3))
+    obs_dim = means.shape[1]
+    sigmas = _array(m, "sigmas", "model", (num_states, obs_dim, obs_dim))
+    _check_spd("model.sigmas", sigmas)
+    belief = _array(m, "initial_belief", "model", (NUM_DIRECTIONS, num_states))
+    _check_stochastic("model.initial_belief", belief)
+    if "transitions" not in m:
+        raise KeyError("model field 'model.transitions' is missing")
+    trans = m["transitions"]
+    red, green = [], []
+    for name in DIRECTION_NAMES:
+        if name not in trans:
+            raise KeyError(f"model field 'model.transitions.{name}' is missing")
+        for key, out in (("red", red), ("green", green)):
+            arr = _array(trans[name], key, f"model.transitions.{name}", (num_states, num_states))
+            _check_stochastic(f"model.transitions.{name}.{key}", arr)
+            out.append(arr)
+    if "preference" not in m:
+        raise KeyError("model field 'model.preference' is missing")
+    pref = m["preference"]
+    pref_mean = _array(pref, "mean", "model.preference", (obs_dim,))
+    pref_cov = _array(pref, "cov", "model.preference", (obs_dim, obs_dim))
+    _check_spd("model.preference.cov", pref_cov)
+    if "policy" not in m:
+        raise KeyError("model field 'model.policy' is missing")
+    policy = m["policy"]
+    gamma = _scalar(policy, "gamma", "model.policy", 0.0, 1.0)
+    lam = _scalar(policy, "lambda", "model.policy", 0.0, math.inf)
+    co2_scale = _scalar(m, "co2_scale", "model", 0.0, math.inf)
+    default_horizon = policy.get("horizon", 500)
+    _check_int("model.policy.horizon", default_horizon, 1)
+
+    modes = d.get("modes", {})
+    ref_d = dict(modes.get("aif_reference", {}))
+    unknown = set(ref_d) - {"horizon"}
+    if unknown:
+        raise ValueError(f"modes.aif_reference: unknown settings {sorted(unknown)}")
+    horizon = ref_d.get("horizon", default_horizon)
+    _check_int("modes.aif_reference.horizon", horizon, 1)
+    paper_d = dict(modes.get("aif", {}))
+    unknown = set(paper_d) - {f.name for f in dataclasses.fields(PaperSettings)}
+    if unknown:
+        raise ValueError(f"modes.aif: unknown settings {sorted(unknown)}")
+    paper_d.setdefault("horizon", default_horizon)
+    fit_d = d.get("fit", {})
+    edges = fit_d.get("count_bin_edges", FitSettings.count_bin_edges)
+    try:
+        edges = tuple(float(e) for e in edges)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"fit.count_bin_edges must be numbers: {err}") from err
+    if len(edges) != num_states + 1:
+        raise ValueError(
+            f"fit.count_bin_edges must have {num_states + 1} edges for {num_states} states, "
+            f"got {len(edges)}"
+        )
+
+    model = TrafficModel(
+        means=jnp.asarray(means),
+        sigmas=jnp.asarray(sigmas),
+        initial_belief=jnp.asarray(belief),
+        t_red=jnp.asarray(np.stack(red)),
+        t_green=jnp.asarray(np.stack(green)),
+        pref_mean=jnp.asarray(pref_mean),
+        pref_cov=jnp.asarray(pref_cov),
+        gamma=jnp.asarray(gamma),
+        lam=jnp.asarray(lam),
+        co2_scale=jnp.asarray(co2_scale),
+    )
+    return ModelSpec(
+        name=str(m.get("name", "unnamed")),
+        states=states,
+        model=model,
+        reference=ReferenceSettings(horizon=horizon),
+        paper=PaperSettings(**paper_d),
+        fit=FitSettings(count_bin_edges=edges),
+    )
+
+
+def transitions(model: TrafficModel) -> Array:
+    """(A, D, S, S): action a gives green to direction a and red to the other (SPEC 6.1)."""
+    eye = jnp.eye(NUM_ACTIONS, NUM_DIRECTIONS, dtype=bool)  # [a, d] = (d has green under a)
+    return jnp.where(eye[:, :, None, None], model.t_green[None], model.t_red[None])
+
+
+def observation_matrix(model: TrafficModel, obs_count: Array, co2: Array, bus: Array) -> Array:
+    """(D, O) model observation o_d = (n_d, co2_d * co2_scale, B_d) from per-direction inputs."""
+    dtype = model.means.dtype
+    return jnp.stack(
+        [
+            jnp.asarray(obs_count).astype(dtype),
+            jnp.asarray(co2).astype(dtype) * model.co2_scale,
+            jnp.asarray(bus).astype(dtype),
+        ],
+        axis=-1,
+    )
+
+
+def gaussian_log_pdf(model: TrafficModel, o: Array) -> Array:
+    """(S,) log N(o; means[j], sigmas[j]) for one observation o (O,), via Cholesky."""
+    chol = jnp.linalg.cholesky(model.sigmas)  # (S, O, O)
+    diff = o[None, :] - model.means  # (S, O)
+    z = jax.scipy.linalg.solve_triangular(chol, diff[..., None], lower=True)[..., 0]
+    log_det = 2.0 * jnp.sum(jnp.log(jnp.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
+    obs_dim = model.means.shape[-1]
+    return -0.5 * (obs_dim * jnp.log(2.0 * jnp.pi) + log_det + jnp.sum(z * z, axis=-1))
+
+
+def log_preference(model: TrafficModel) -> Array:
+    """(S,) Eq. 7: log P(s_j) = -1/2 (d log 2pi + log|S*| + tr(S*^-1 S_j) + m_j^T S*^-1 m_j),
+    m_j = mu* - mu_j: the expected log density of the preferred Gaussian under state j."""
+    inv = jnp.linalg.inv(model.pref_cov)
+    _, log_det = jnp.linalg.slogdet(model.pref_cov)
+    diff = model.pref_mean[None, :] - model.means  # (S, O)
+    trace = jnp.einsum("ab,sba->s", inv, model.sigmas)
+    maha = jnp.einsum("sa,ab,sb->s", diff, inv, diff)
+    obs_dim = model.means.shape[-1]
+    return -0.5 * (obs_dim * jnp.log(2.0 * jnp.pi) + log_det + trace + maha)
