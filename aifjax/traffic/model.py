@@ -1,8 +1,8 @@
 """The paper's generative model as a validated pytree (SPEC 6.1), built from a plain dict.
 
-No I/O here: `model_from_dict` takes the dict a TOML file parses into (``benchmarks.common`` does the
-file loading) and returns a `TrafficModel` whose leaves are arrays, plus the per-mode settings as
-frozen dataclasses (structure, closed over by the controllers). Errors name the offending field.
+No I/O here: `model_from_dict` takes the dict a TOML file parses into (``benchmarks.common`` does
+the file loading) and returns a `TrafficModel` whose leaves are arrays, plus the per-mode settings
+as frozen dataclasses (structure, closed over by the controllers). Errors name the offending field.
 
 Shapes: D = 2 directions (NS, EW), A = 2 actions, S = 6 states, O = 3 observation dimensions.
 """
