@@ -1,0 +1,232 @@
+"""Expected free energy over policies (SPEC 6.3).
+
+Two planners, both returning the per-policy components so a caller can build a decision trace:
+
+(a) ``exhaustive_efe``: every action sequence of depth K (``enumerate_policies``), scored by
+    G(pi) = sum_t gamma^t g_t with the belief predicted through the policy's transitions.
+(b) ``greedy_efe``: each first action followed by a greedy continuation to horizon H, a
+    ``lax.scan`` of length H. The one-step scoring is a plug-in ``score_fn`` so the paper-faithful
+    PV + lambda * EV (``model_score_fn``) and the published reference scoring (SPEC 6.2 step 3-4:
+    crossed weights, per-decision renormalisation, lagged greedy choice) are both instances.
+
+Paper-faithful one-step terms for a predicted belief q_a = b @ B_a under joint action a:
+  PV_a = sum_f w_f E_{q_af}[log P(s_f)], EV_a = sum_f I(S_f; O_f | q_af), G_a = -(PV_a + lam EV_a).
+Discounting: the t-th step of a policy (t = 0 first) is weighted gamma^t.
+Shapes: F factors, S states, A joint actions, P policies, K depth, H horizon.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from aifjax.epistemic import information_gain
+from aifjax.filtering import predict_all_actions, predict_model
+from aifjax.preference import pragmatic_value
+from aifjax.types import Array, EFEComponents, Model
+
+PyTree = Any
+
+
+class OneStep(NamedTuple):
+    """What a one-step scoring function returns; every leaf has a leading (A,) axis."""
+
+    g: Array  # (A,) score to minimise (accumulated by the rollout, drives the greedy choice)
+    components: PyTree  # leaves (A, ...) accumulated with the same discount (e.g. EFEComponents)
+    next_belief: PyTree  # leaves (A, ...) the belief after taking each action
+    next_aux: PyTree  # leaves (A, ...) the auxiliary carry after taking each action
+
+
+ScoreFn = Callable[[PyTree, PyTree, PyTree], OneStep]
+"""score_fn(params, belief, aux) -> OneStep. Must be a pure function of its arguments."""
+
+
+class Rollout(NamedTuple):
+    """A greedy rollout from one first action (or, from ``greedy_efe``, with a leading (A,))."""
+
+    g: Array  # () sum_t gamma^t g_t[a_t]
+    components: PyTree  # discounted sums of the chosen actions' components
+    actions: Array  # (H,) int32 action applied at each step (actions[0] = the first action)
+
+
+@dataclass(frozen=True)
+class RolloutConfig:
+    """Structure of a greedy rollout (static: closed over or passed as a static argument).
+
+    horizon: H, number of scored steps (the first action's step included).
+    gamma: discount; step t is weighted gamma^t.
+    lagged: False (paper-faithful): a_t = argmin_a g_t(a) of the scores at the current belief, for
+      t >= 1. True (published reference, SPEC 6.2 step 4): a_{t+1} = argmin_a g_t(a), the greedy
+      choice made from the previous step's scores. Ties go to the lowest action index.
+    unroll: ``lax.scan`` unroll factor (performance only).
+    """
+
+    horizon: int = 500
+    gamma: float = 0.99
+    lagged: bool = False
+    unroll: int = 1
+
+    def __post_init__(self) -> None:
+        if int(self.horizon) < 1:
+            raise ValueError(f"horizon must be >= 1, got {self.horizon}")
+        if not 0.0 < float(self.gamma) <= 1.0:
+            raise ValueError(f"gamma must lie in (0, 1], got {self.gamma}")
+        if int(self.unroll) < 1:
+            raise ValueError(f"unroll must be >= 1, got {self.unroll}")
+
+
+def _take(tree: PyTree, a: Array) -> PyTree:
+    return jax.tree.map(lambda x: x[a], tree)
+
+
+def greedy_rollout(
+    score_fn: ScoreFn,
+    config: RolloutConfig,
+    params: PyTree,
+    belief: PyTree,
+    aux: PyTree,
+    first_action: Array,
+) -> Rollout:
+    """Score ``first_action`` followed by a greedy continuation, as a ``lax.scan`` of length H.
+
+    At each step t: s = score_fn(params, b_t, aux_t); the applied action a_t is ``first_action``
+    at t = 0 and the greedy choice after (see ``RolloutConfig.lagged``); G += gamma^t s.g[a_t];
+    components accumulate the same way; b_{t+1} = s.next_belief[a_t], aux_{t+1} = s.next_aux[a_t].
+    """
+    first_action = jnp.asarray(first_action, dtype=jnp.int32)
+    probe = jax.eval_shape(score_fn, params, belief, aux)
+    dtype = probe.g.dtype
+    # gamma ** t in float64 numpy, as the published implementation computes it.
+    discounts = jnp.asarray(float(config.gamma) ** np.arange(config.horizon), dtype=dtype)
+    steps = jnp.arange(config.horizon, dtype=jnp.int32)
+    zeros = jax.tree.map(lambda x: jnp.zeros(x.shape[1:], x.dtype), probe.components)
+
+    def body(carry, xs):
+        b, x, prev_choice, g_acc, c_acc = carry
+        t, disc = xs
+        s = score_fn(params, b, x)
+        choice = jnp.argmin(s.g).astype(jnp.int32)
+        greedy = prev_choice if config.lagged else choice
+        a = jnp.where(t == 0, first_action, greedy)
+        g_acc = g_acc + disc * s.g[a]
+        c_acc = jax.tree.map(lambda acc, c: acc + disc * c[a], c_acc, s.components)
+        new = (_take(s.next_belief, a), _take(s.next_aux, a), choice, g_acc, c_acc)
+        return new, a
+
+    init = (belief, aux, first_action, jnp.zeros((), dtype), zeros)
+    (_, _, _, g, comps), actions = jax.lax.scan(
+        body, init, (steps, discounts), unroll=int(config.unroll)
+    )
+    return Rollout(g=g, components=comps, actions=actions)
+
+
+def greedy_efe(
+    score_fn: ScoreFn,
+    config: RolloutConfig,
+    params: PyTree,
+    belief: PyTree,
+    aux: PyTree,
+    num_actions: int,
+) -> Rollout:
+    """``greedy_rollout`` for every first action 0..A-1; every leaf gains a leading (A,) axis."""
+    firsts = jnp.arange(num_actions, dtype=jnp.int32)
+    run = jax.vmap(lambda a: greedy_rollout(score_fn, config, params, belief, aux, a), in_axes=0)
+    return run(firsts)
+
+
+def one_step_efe(
+    model: Model, belief: Array, weights: Array, lam: float
+) -> tuple[EFEComponents, Array]:
+    """Paper-faithful one-step terms for every joint action (SPEC 6.3).
+
+    Args:
+      model: the generative model.
+      belief: (F, S) current belief.
+      weights: (F,) pragmatic weight of each factor (e.g. load shares; ones for a plain sum).
+      lam: epistemic weight lambda.
+
+    Returns:
+      (EFEComponents with (A,) leaves, predicted beliefs (A, F, S)).
+    """
+    q = predict_all_actions(model, belief)  # (A, F, S)
+    pv_af = jax.vmap(jax.vmap(pragmatic_value), in_axes=(0, None))(q, model.log_preference)
+    per_factor_ig = jax.vmap(information_gain)  # over F
+    ev_af = jax.vmap(per_factor_ig, in_axes=(None, None, 0))(model.obs, model.epistemic, q)
+    pv = pv_af @ weights
+    ev = jnp.sum(ev_af, axis=-1)
+    return EFEComponents(pv=pv, ev=ev, g=-(pv + lam * ev)), q
+
+
+def model_score_fn(lam: float) -> ScoreFn:
+    """The paper-faithful ScoreFn for ``greedy_efe``: params = Model, aux = weights (F,)."""
+
+    def score(model: Model, belief: Array, weights: Array) -> OneStep:
+        comps, q = one_step_efe(model, belief, weights, lam)
+        a = q.shape[0]
+        return OneStep(
+            g=comps.g,
+            components=comps,
+            next_belief=q,
+            next_aux=jnp.broadcast_to(weights, (a, *weights.shape)),
+        )
+
+    return score
+
+
+def enumerate_policies(num_actions: int, depth: int) -> np.ndarray:
+    """All A^K action sequences of depth K, (A^K, K) int32, in lexicographic order."""
+    if num_actions < 1 or depth < 1:
+        raise ValueError(f"num_actions and depth must be >= 1, got {num_actions}, {depth}")
+    rows = list(itertools.product(range(num_actions), repeat=depth))
+    return np.asarray(rows, dtype=np.int32).reshape(len(rows), depth)
+
+
+def policy_efe(
+    model: Model, belief: Array, policy: Array, weights: Array, *, gamma: float, lam: float
+) -> EFEComponents:
+    """EFE of one action sequence (K,): sum_t gamma^t of the one-step terms, scalar leaves."""
+    depth = policy.shape[0]
+    dtype = belief.dtype
+    discounts = jnp.asarray(float(gamma) ** np.arange(depth), dtype=dtype)
+
+    def body(b, xs):
+        a, disc = xs
+        comps, q = one_step_efe(model, b, weights, lam)
+        return q[a], jax.tree.map(lambda c: disc * c[a], comps)
+
+    _, per_step = jax.lax.scan(body, belief, (policy, discounts))
+    return jax.tree.map(lambda x: jnp.sum(x, axis=0), per_step)
+
+
+def exhaustive_efe(
+    model: Model,
+    belief: Array,
+    policies: Array,
+    weights: Array,
+    *,
+    gamma: float,
+    lam: float,
+) -> EFEComponents:
+    """EFE components of every policy (P, K) -> EFEComponents with (P,) leaves."""
+    if np.ndim(policies) != 2:
+        raise ValueError(f"policies must have shape (P, K), got shape {np.shape(policies)}")
+    return jax.vmap(lambda p: policy_efe(model, belief, p, weights, gamma=gamma, lam=lam))(
+        jnp.asarray(policies, dtype=jnp.int32)
+    )
+
+
+def expected_trajectory(model: Model, belief: Array, policy: Array) -> Array:
+    """Predicted beliefs (K, F, S) along an action sequence (K,), without observations."""
+
+    def body(b, a):
+        nb = predict_model(model, b, a)
+        return nb, nb
+
+    _, traj = jax.lax.scan(body, belief, policy)
+    return traj
