@@ -1,1 +1,43 @@
-"""Thin libsumo layer: scenario generation and a supervised worker pool (imports no JAX)."""
+"""Thin libsumo layer: scenario generation and a supervised worker pool (imports no JAX).
+
+Public API:
+    load_scenario(name_or_path, disturbances=None) -> Scenario
+    build_scenario(scenario, cache_dir=None) -> SumoFiles
+    SumoPool(scenario, workers=2, timeout_s=60.0, *, max_ticks=None, max_time=None)
+        .start(seeds, *, batch_size=None, initial_phase="scenario", initial_duration=None)
+        .tick(phases) -> TickBatch; .summaries() -> [RunSummary | RunFailure]; .close()
+    run_batch(scenario, seeds, make_policy, *, workers=2, ...) -> [RunResult]
+    action_phases(scenario, actions, set_mask=None) -> (B,) SUMO phase codes (-1 = leave)
+"""
+
+from sumo_bridge.generate import SumoFiles, build_scenario, sumo_version
+from sumo_bridge.pool import RunResult, SumoPool, action_phases, run_batch
+from sumo_bridge.scenario import Disturbances, Scenario, ScenarioError, load_scenario
+from sumo_bridge.types import (
+    LEAVE_LIGHT,
+    BridgeError,
+    RunFailure,
+    RunSummary,
+    TickBatch,
+    TickRecord,
+)
+
+__all__ = [
+    "LEAVE_LIGHT",
+    "BridgeError",
+    "Disturbances",
+    "RunFailure",
+    "RunResult",
+    "RunSummary",
+    "Scenario",
+    "ScenarioError",
+    "SumoFiles",
+    "SumoPool",
+    "TickBatch",
+    "TickRecord",
+    "action_phases",
+    "build_scenario",
+    "load_scenario",
+    "run_batch",
+    "sumo_version",
+]

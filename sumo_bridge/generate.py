@@ -1,0 +1,217 @@
+"""Scenario generator: node/edge/connection/tllogic files, `netconvert`, a deterministic route file.
+
+Results are cached under `.cache/scenarios/<name>-<hash>/`, keyed by the content hash of the
+scenario's network, signal, vehicle types and demand plus the SUMO version and GENERATOR_VERSION.
+Demand (SPEC 2): the multiplier m(t) is log-linear between knots and holds the last knot's value
+after it. A deterministic stream with base headway h departs at t_0 = 0, t_{k+1} = t_k + h / m(t_k).
+An irregular stream of n vehicles departs at M^{-1}(u_(i) M(end)), where M is the cumulative
+multiplier and u_(1) <= ... <= u_(n) are sorted uniforms from a generator seeded by the demand seed
+and the stream's index (an inhomogeneous Poisson process with intensity proportional to m(t),
+conditioned on its count).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+import sumo
+
+from sumo_bridge.scenario import REPO_ROOT, Demand, GeneratedNetwork, Scenario, Stream
+
+GENERATOR_VERSION = "1"
+CACHE_DIR = REPO_ROOT / ".cache" / "scenarios"
+
+
+def sumo_version() -> str:
+    """The installed SUMO (eclipse-sumo / libsumo) version, recorded in every result."""
+    return metadata.version("eclipse-sumo")
+
+
+def sumo_binary(name: str) -> str:
+    """Path of a SUMO binary from the pip package (no SUMO_HOME set-up by hand)."""
+    path = Path(sumo.SUMO_HOME) / "bin" / name
+    if not path.is_file():
+        raise FileNotFoundError(f"SUMO binary {name!r} not found at {path}")
+    return str(path)
+
+
+@dataclass(frozen=True)
+class SumoFiles:
+    """The SUMO inputs of a scenario: a network and its route files (absolute paths)."""
+
+    net_file: str
+    route_files: tuple[str, ...]
+
+
+# ----------------------------------------------------------------------------------------------
+# Demand
+
+
+def multiplier(demand: Demand, t: np.ndarray | float) -> np.ndarray:
+    """m(t): log-linear between knots, constant outside them (SPEC 2)."""
+    kt = np.array([k[0] for k in demand.knots], dtype=np.float64)
+    km = np.log(np.array([k[1] for k in demand.knots], dtype=np.float64))
+    return np.exp(np.interp(np.asarray(t, dtype=np.float64), kt, km))
+
+
+def _cumulative(demand: Demand, grid_step: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
+    grid = np.arange(0.0, demand.end + grid_step / 2, grid_step)
+    m = multiplier(demand, grid)
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (m[1:] + m[:-1]) * np.diff(grid))])
+    return grid, cum
+
+
+def stream_departures(demand: Demand, stream: Stream, index: int) -> np.ndarray:
+    """Unrounded departure times of one stream (index = its position in demand.streams)."""
+    if stream.base_headway is not None:
+        times = np.empty(stream.count, dtype=np.float64)
+        t = 0.0
+        for k in range(stream.count):
+            times[k] = t
+            t += stream.base_headway / float(multiplier(demand, t))
+        if stream.count and times[-1] > demand.end:
+            raise ValueError(
+                f"demand.streams[{index}] ({stream.route}/{stream.vtype}): {stream.count} vehicles "
+                f"at base headway {stream.base_headway} s run past demand.end = {demand.end} s"
+            )
+        return times
+    rng = np.random.default_rng([demand.seed, index])
+    grid, cum = _cumulative(demand)
+    u = np.sort(rng.uniform(size=stream.count)) * cum[-1]
+    return np.interp(u, cum, grid)
+
+
+def route_xml(scenario: Scenario) -> str:
+    """The route file text: vtypes, routes, then vehicles sorted by rounded departure time."""
+    demand = scenario.demand
+    if demand is None:
+        raise ValueError(f"scenario {scenario.name!r} has no [demand] to generate routes from")
+    vehicles = []
+    for i, s in enumerate(demand.streams):
+        times = np.round(stream_departures(demand, s, i), demand.depart_decimals)
+        for k, t in enumerate(times):
+            vid = f"{s.vtype}_{s.route}_l{s.depart_lane}_{k}"
+            vehicles.append((float(t), i, k, vid, s))
+    vehicles.sort(key=lambda v: (v[0], v[1], v[2]))
+    ids = [v[3] for v in vehicles]
+    if len(set(ids)) != len(ids):
+        raise ValueError("two streams share route, vtype and depart lane: vehicle ids collide")
+    lines = ["<?xml version='1.0' encoding='utf-8'?>", "<routes>"]
+    for vt in scenario.vtypes:
+        attrs = " ".join(f"{k}={quoteattr(v)}" for k, v in vt.attrs)
+        lines.append(f"<vType id={quoteattr(vt.id)} {attrs}/>")
+    for r in demand.routes:
+        lines.append(f"<route id={quoteattr(r.id)} edges={quoteattr(' '.join(r.edges))} />")
+    fmt = f"{{:.{demand.depart_decimals}f}}"
+    for t, _, _, vid, s in vehicles:
+        lines.append(
+            f'<vehicle id="{vid}" type="{s.vtype}" route="{s.route}" depart="{fmt.format(t)}" '
+            f'departLane="{s.depart_lane}" />'
+        )
+    lines.append("</routes>")
+    return "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------------------------------------------------
+# Network
+
+
+def _network_inputs(net: GeneratedNetwork, scenario: Scenario) -> dict[str, str]:
+    nod = (
+        ["<nodes>"]
+        + [f'    <node id="{n.id}" x="{n.x!r}" y="{n.y!r}" type="{n.type}"/>' for n in net.nodes]
+        + ["</nodes>"]
+    )
+    edg = (
+        ["<edges>"]
+        + [
+            f'    <edge id="{e.id}" from="{e.from_node}" to="{e.to_node}" numLanes="{e.lanes}" '
+            f'speed="{e.speed!r}"/>'
+            for e in net.edges
+        ]
+        + ["</edges>"]
+    )
+    con = (
+        ["<connections>"]
+        + [
+            f'    <connection from="{c.from_edge}" to="{c.to_edge}" fromLane="{c.from_lane}" '
+            f'toLane="{c.to_lane}"' + (f' dir="{c.dir}"' if c.dir else "") + "/>"
+            for c in net.connections
+        ]
+        + ["</connections>"]
+    )
+    sig = scenario.signal
+    tll = [
+        "<tlLogics>",
+        f'    <tlLogic id="{sig.tls_id}" type="static" programID="0" offset="0">',
+        *(f'        <phase duration="{p.duration:g}" state="{p.state}"/>' for p in sig.program),
+        "    </tlLogic>",
+        "</tlLogics>",
+    ]
+    return {
+        "nod.xml": "\n".join(nod) + "\n",
+        "edg.xml": "\n".join(edg) + "\n",
+        "con.xml": "\n".join(con) + "\n",
+        "tll.xml": "\n".join(tll) + "\n",
+    }
+
+
+def _build_into(scenario: Scenario, out: Path) -> None:
+    net = scenario.network
+    assert isinstance(net, GeneratedNetwork)
+    stem = scenario.name
+    for suffix, text in _network_inputs(net, scenario).items():
+        (out / f"{stem}.{suffix}").write_text(text)
+    cmd = [
+        sumo_binary("netconvert"),
+        "--node-files", f"{stem}.nod.xml",
+        "--edge-files", f"{stem}.edg.xml",
+        "--connection-files", f"{stem}.con.xml",
+        "--tllogic-files", f"{stem}.tll.xml",
+        *net.netconvert_options,
+        "--output-file", f"{stem}.net.xml",
+        "--no-warnings", "true",
+    ]  # fmt: skip
+    proc = subprocess.run(cmd, cwd=out, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(
+            f"netconvert failed for scenario {scenario.name!r} (rc {proc.returncode}): "
+            f"{proc.stderr.strip() or proc.stdout.strip()}"
+        )
+    (out / f"{stem}.rou.xml").write_text(route_xml(scenario))
+
+
+def build_scenario(scenario: Scenario, cache_dir: Path | str | None = None) -> SumoFiles:
+    """The SUMO files of a scenario: a user's own files as they are, or generated and cached."""
+    net = scenario.network
+    if not isinstance(net, GeneratedNetwork):
+        return SumoFiles(net.net_file, net.route_files)
+    root = Path(cache_dir) if cache_dir is not None else CACHE_DIR
+    key = scenario.content_hash(extra=f"sumo={sumo_version()};gen={GENERATOR_VERSION}")
+    final = root / f"{scenario.name}-{key}"
+    files = SumoFiles(
+        str(final / f"{scenario.name}.net.xml"), (str(final / f"{scenario.name}.rou.xml"),)
+    )
+    if Path(files.net_file).is_file() and Path(files.route_files[0]).is_file():
+        return files
+    root.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{scenario.name}-", dir=root))
+    try:
+        _build_into(scenario, tmp)
+        try:
+            os.rename(tmp, final)  # atomic: a concurrent builder's identical result may win
+        except OSError:
+            if not Path(files.net_file).is_file():
+                raise
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return files

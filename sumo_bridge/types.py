@@ -1,0 +1,127 @@
+"""Typed messages of the bridge: per-tick batches (numpy, fixed shapes) and per-run summaries.
+
+Shapes: B simulations (batch rows), D = 2 directions in the order (NS, EW).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+
+NUM_DIRECTIONS = 2
+LEAVE_LIGHT = -1  # phase code for "leave the light alone" in SumoPool.tick
+
+
+class TickRecord(NamedTuple):
+    """One decision tick of one simulation, as a worker sends it (plain Python scalars)."""
+
+    time: float
+    tick: int  # 1-based index of this decision tick in the run
+    count: tuple[int, int]
+    heavy: tuple[int, int]
+    bus: tuple[int, int]
+    idle: tuple[float, float]
+    co2: tuple[float, float]
+    phase_shown: int  # SUMO's current phase index, read after the step (before any set)
+    weather: bool
+    pending: int  # vehicles waiting for insertion (the insertion backlog)
+
+
+class TickBatch(NamedTuple):
+    """Measurements of B simulations at one lockstep tick (SPEC 3-4). Mask rows with `valid`.
+
+    `done` is true once a row's run has ended (or failed, or the row is padding); its other fields
+    then hold the last values. `valid` marks a fresh tick of a live run.
+    """
+
+    time: np.ndarray  # (B,) float64, s
+    done: np.ndarray  # (B,) bool
+    valid: np.ndarray  # (B,) bool
+    count: np.ndarray  # (B, D) int32, true vehicles on the direction's incoming edges
+    heavy: np.ndarray  # (B, D) int32, buses + trucks there
+    bus: np.ndarray  # (B, D) int32, buses there
+    idle: np.ndarray  # (B, D) float64, summed waiting time, s
+    co2: np.ndarray  # (B, D) float64, summed CO2 emission rate, mg/s
+    phase_shown: np.ndarray  # (B,) int32, SUMO's current phase index
+    weather: np.ndarray  # (B,) bool, weather disturbance active
+    tick: np.ndarray  # (B,) int32, 1-based decision index (0 before the first)
+    pending: np.ndarray  # (B,) int32, insertion backlog
+
+
+def empty_batch(b: int) -> TickBatch:
+    d = NUM_DIRECTIONS
+    return TickBatch(
+        time=np.zeros(b, np.float64),
+        done=np.zeros(b, bool),
+        valid=np.zeros(b, bool),
+        count=np.zeros((b, d), np.int32),
+        heavy=np.zeros((b, d), np.int32),
+        bus=np.zeros((b, d), np.int32),
+        idle=np.zeros((b, d), np.float64),
+        co2=np.zeros((b, d), np.float64),
+        phase_shown=np.full(b, -1, np.int32),
+        weather=np.zeros(b, bool),
+        tick=np.zeros(b, np.int32),
+        pending=np.zeros(b, np.int32),
+    )
+
+
+def write_record(batch: TickBatch, row: int, rec: TickRecord) -> None:
+    """Fill one row of a (mutable, freshly built) batch from a worker record."""
+    batch.time[row] = rec.time
+    batch.tick[row] = rec.tick
+    batch.count[row] = rec.count
+    batch.heavy[row] = rec.heavy
+    batch.bus[row] = rec.bus
+    batch.idle[row] = rec.idle
+    batch.co2[row] = rec.co2
+    batch.phase_shown[row] = rec.phase_shown
+    batch.weather[row] = rec.weather
+    batch.pending[row] = rec.pending
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """End of one run: the trip-level truth from SUMO itself (SPEC 4, last paragraph).
+
+    truth keys: arrived (throughput), loaded, inserted, running_at_end, waiting_at_end (insertion
+    backlog left), teleports, collisions, tripinfo_{waiting_time,time_loss,depart_delay}_{sum,mean}
+    (s, over the trips in tripinfo), co2_integrated_mg (every vehicle, every 1 s step), and
+    pending_{max,mean} (insertion backlog sampled at the decision ticks).
+    """
+
+    scenario: str
+    seed: int
+    sumo_version: str
+    n_ticks: int
+    end_time: float
+    truncated: bool  # stopped by max_ticks / max_time before the network was empty
+    truth: dict[str, float] = field(default_factory=dict)
+    retried: bool = False  # a first attempt failed and this is the replayed retry
+
+    failed = False
+
+
+@dataclass(frozen=True)
+class RunFailure:
+    """A run that failed twice (first attempt and its retry); nothing is dropped silently."""
+
+    scenario: str
+    seed: int
+    sumo_version: str
+    error: str  # the last error, naming scenario and seed
+    first_error: str
+    n_ticks: int  # ticks delivered before the failure
+    failed = True
+
+
+class BridgeError(RuntimeError):
+    """A worker crashed, hung past its timeout or raised; the message names scenario and seed."""
+
+    def __init__(self, message: str, *, scenario: str = "", seed: int = -1, detail: Any = None):
+        super().__init__(message)
+        self.scenario = scenario
+        self.seed = seed
+        self.detail = detail

@@ -1,0 +1,395 @@
+"""One libsumo simulation: stepping, disturbances (SPEC 3), measurement (SPEC 4), run summary.
+
+`Simulation` runs in the calling process (libsumo allows one simulation per process at a time);
+`worker_main` wraps it in a spawned worker process that speaks small typed messages over a pipe.
+The step loop reproduces the published runner: while SUMO expects vehicles, step; t = time;
+weather update; accident update; on a decision tick (t == next_eval) measure and return, and the
+driver's phase is set before the next step.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import shutil
+import signal
+import tempfile
+import time
+import traceback
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
+
+import libsumo
+
+from sumo_bridge.scenario import Disturbances
+from sumo_bridge.types import LEAVE_LIGHT, RunSummary, TickRecord
+
+HEAVY_TYPES = {"bus": 2, "truck": 1}  # vehicle type id -> class code (0 = other)
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything a worker needs for one run; small and picklable (no JAX, no numpy arrays)."""
+
+    scenario: str  # label for messages and records, e.g. "paper/S4"
+    seed: int
+    net_file: str
+    route_files: tuple[str, ...]
+    directions: tuple[tuple[str, ...], tuple[str, ...]]  # incoming edges of (NS, EW)
+    tls_id: str
+    sumo_version: str
+    initial_phase: int | None = 2  # set before the first step; None leaves the program alone
+    initial_duration: float | None = None  # the rule-based runner also sets 10 s (SPEC 5)
+    begin: float = 0.0
+    end: float = 3600.0
+    time_to_teleport: float = -1.0
+    decision_interval: int = 10
+    sumo_options: tuple[str, ...] = ()
+    disturbances: Disturbances = field(default_factory=Disturbances)
+    max_ticks: int | None = None  # stop after this many decision ticks (truncated run)
+    max_time: float | None = None  # stop once simulation time reaches this (e.g. DQN's 4000 s)
+    measure: bool = True  # False: bare stepping (benchmark baseline), no per-tick records
+    fault: tuple[str, int] | None = None  # test hook: ("raise" | "hang" | "exit", at_tick)
+
+
+class Simulation:
+    """One run of one scenario and seed, stepped tick by tick from the calling process."""
+
+    def __init__(self, cfg: RunConfig):
+        self.cfg = cfg
+        self._outdir: str | None = None
+        self._next_eval = cfg.begin + cfg.decision_interval
+        self._ticks = 0
+        self._time = cfg.begin
+        self._kind: dict[str, int] = {}
+        self._edge_dir = [(e, d) for d, edges in enumerate(cfg.directions) for e in edges]
+        self._pending_sum = 0
+        self._pending_max = 0
+        dist = cfg.disturbances
+        self._weather = False
+        self._acc_state = "armed" if dist.accident else "off"  # off/armed/active/over
+        self._victim: str | None = None
+        self._stop_time = 0.0
+        self._lane_len = 0.0
+        self._running = False
+        self._truncated = False
+
+    # -- lifecycle ---------------------------------------------------------------------------
+
+    def command(self) -> list[str]:
+        cfg, out = self.cfg, self._outdir
+        assert out is not None
+        cmd = [
+            "sumo",
+            "--net-file", cfg.net_file,
+            "--route-files", ",".join(cfg.route_files),
+            "--begin", repr(cfg.begin),
+            "--end", repr(cfg.end),
+            "--time-to-teleport", repr(cfg.time_to_teleport),
+            "--no-step-log", "--no-warnings",
+            "--seed", str(cfg.seed),
+        ]  # fmt: skip
+        if cfg.measure:
+            cmd += [
+                "--tripinfo-output", os.path.join(out, "tripinfo.xml"),
+                "--tripinfo-output.write-unfinished", "true",
+                "--device.emissions.probability", "1",
+                "--statistic-output", os.path.join(out, "statistics.xml"),
+            ]  # fmt: skip
+        return cmd + list(cfg.sumo_options)
+
+    def start(self, advance: bool = True) -> TickRecord | None:
+        """Start SUMO, set the initial light, step to the first decision tick (if `advance`)."""
+        cfg = self.cfg
+        self._outdir = tempfile.mkdtemp(prefix=f"sumo_bridge_{cfg.seed}_")
+        libsumo.start(self.command())
+        self._running = True
+        if cfg.initial_phase is not None:
+            libsumo.trafficlight.setPhase(cfg.tls_id, cfg.initial_phase)
+        if cfg.initial_duration is not None:
+            libsumo.trafficlight.setPhaseDuration(cfg.tls_id, cfg.initial_duration)
+        if cfg.disturbances.accident:
+            self._lane_len = libsumo.lane.getLength(f"{cfg.disturbances.accident_edge}_0")
+        return self._advance() if advance else None
+
+    def tick(self, phase: int) -> TickRecord | None:
+        """Set `phase` (LEAVE_LIGHT = -1: leave it), step to the next decision; None once done."""
+        if not self._running:
+            raise RuntimeError(f"{self.cfg.scenario} seed {self.cfg.seed}: simulation not running")
+        if phase != LEAVE_LIGHT:
+            libsumo.trafficlight.setPhase(self.cfg.tls_id, phase)
+        return self._advance()
+
+    def run_to_end(self) -> int:
+        """Step with the light untouched until the network is empty (bare baseline); steps."""
+        steps = 0
+        step, expected = libsumo.simulationStep, libsumo.simulation.getMinExpectedNumber
+        while expected() > 0:
+            step()
+            steps += 1
+        self._time = libsumo.simulation.getTime()
+        return steps
+
+    def close(self) -> RunSummary:
+        """Close SUMO (flushes its outputs) and read the trip-level truth."""
+        if self._running:
+            libsumo.close()
+            self._running = False
+        truth: dict[str, float] = {}
+        try:
+            if self.cfg.measure and self._outdir is not None:
+                truth = _read_truth(self._outdir)
+                truth["pending_max"] = float(self._pending_max)
+                truth["pending_mean"] = self._pending_sum / max(self._ticks, 1)
+        finally:
+            self.cleanup()
+        return RunSummary(
+            scenario=self.cfg.scenario,
+            seed=self.cfg.seed,
+            sumo_version=self.cfg.sumo_version,
+            n_ticks=self._ticks,
+            end_time=self._time,
+            truncated=self._truncated,
+            truth=truth,
+        )
+
+    def cleanup(self) -> None:
+        if self._running:
+            with contextlib.suppress(Exception):
+                libsumo.close()
+            self._running = False
+        if self._outdir is not None:
+            shutil.rmtree(self._outdir, ignore_errors=True)
+            self._outdir = None
+
+    # -- stepping ----------------------------------------------------------------------------
+
+    def _advance(self) -> TickRecord | None:
+        cfg = self.cfg
+        if cfg.max_ticks is not None and self._ticks >= cfg.max_ticks:
+            self._truncated = True
+            return None
+        step, expected = libsumo.simulationStep, libsumo.simulation.getMinExpectedNumber
+        get_time = libsumo.simulation.getTime
+        dist = cfg.disturbances
+        while expected() > 0:
+            if cfg.max_time is not None and self._time >= cfg.max_time:
+                self._truncated = True
+                return None
+            step()
+            t = get_time()
+            self._time = t
+            if dist.weather:
+                self._weather = dist.weather_start <= t < dist.weather_end
+            if self._acc_state in ("armed", "active"):
+                self._accident(t)
+            if t == self._next_eval:
+                self._next_eval += cfg.decision_interval
+                self._ticks += 1
+                if cfg.fault is not None and cfg.fault[1] == self._ticks:
+                    _inject(cfg.fault[0], cfg)
+                return self._measure(t)
+        return None
+
+    def _accident(self, t: float) -> None:
+        """SPEC 3: victim = the furthest vehicle in the window at the lane end; stop, remove."""
+        dist, veh = self.cfg.disturbances, libsumo.vehicle
+        if self._acc_state == "armed":
+            if t < dist.accident_arm_time:
+                return
+            best, victim = -1.0, None
+            threshold = self._lane_len - dist.accident_window_m
+            on_edge = set(libsumo.edge.getLastStepVehicleIDs(dist.accident_edge))
+            if not on_edge:
+                return
+            for v in veh.getIDList():  # list order: the first wins ties (strict >)
+                if v in on_edge:
+                    pos = veh.getLanePosition(v)
+                    if pos >= threshold and pos > best:
+                        best, victim = pos, v
+            if victim is not None:
+                self._victim, self._stop_time, self._acc_state = victim, t, "active"
+                veh.setSpeed(victim, 0.0)
+                veh.setSpeedMode(victim, 0)
+            return
+        victim = self._victim
+        assert victim is not None
+        if t >= self._stop_time + dist.accident_duration_s:
+            with contextlib.suppress(libsumo.TraCIException):
+                veh.remove(victim)
+            self._acc_state = "over"
+            return
+        try:
+            veh.setSpeed(victim, 0.0)
+        except libsumo.TraCIException:  # the victim has left the network: the accident is over
+            self._acc_state = "over"
+
+    def _measure(self, t: float) -> TickRecord:
+        """SPEC 4: counts and sums over the incoming edges, summed in vehicle.getIDList order."""
+        veh, edge = libsumo.vehicle, libsumo.edge
+        where: dict[str, int] = {}
+        for e, d in self._edge_dir:
+            for v in edge.getLastStepVehicleIDs(e):
+                where[v] = d
+        count, heavy, bus = [0, 0], [0, 0], [0, 0]
+        idle, co2 = [0.0, 0.0], [0.0, 0.0]
+        if where:
+            kind_of, get_wait, get_co2 = self._kind, veh.getWaitingTime, veh.getCO2Emission
+            for v in veh.getIDList():
+                d = where.get(v)
+                if d is None:
+                    continue
+                count[d] += 1
+                k = kind_of.get(v)
+                if k is None:
+                    k = kind_of[v] = HEAVY_TYPES.get(veh.getTypeID(v), 0)
+                if k:
+                    heavy[d] += 1
+                    if k == 2:
+                        bus[d] += 1
+                idle[d] += get_wait(v)
+                co2[d] += get_co2(v)
+        pending = len(libsumo.simulation.getPendingVehicles())
+        self._pending_sum += pending
+        self._pending_max = max(self._pending_max, pending)
+        return TickRecord(
+            time=t,
+            tick=self._ticks,
+            count=(count[0], count[1]),
+            heavy=(heavy[0], heavy[1]),
+            bus=(bus[0], bus[1]),
+            idle=(idle[0], idle[1]),
+            co2=(co2[0], co2[1]),
+            phase_shown=libsumo.trafficlight.getPhase(self.cfg.tls_id),
+            weather=self._weather,
+            pending=pending,
+        )
+
+
+def _inject(kind: str, cfg: RunConfig) -> None:
+    """Test hook: fail like a broken simulation would (real process death, hang or exception)."""
+    if kind == "raise":
+        raise RuntimeError(f"injected fault in {cfg.scenario} seed {cfg.seed}")
+    if kind == "hang":
+        time.sleep(3600)
+    if kind == "exit":
+        os._exit(3)
+    raise ValueError(f"unknown fault kind {kind!r}")
+
+
+def _read_truth(outdir: str) -> dict[str, float]:
+    truth: dict[str, float] = {}
+    n = arrived = 0
+    wait = loss = delay = co2 = 0.0
+    for _, el in ET.iterparse(os.path.join(outdir, "tripinfo.xml")):
+        if el.tag == "tripinfo":
+            n += 1
+            if float(el.get("arrival", "-1")) >= 0:
+                arrived += 1
+            wait += float(el.get("waitingTime", "0"))
+            loss += float(el.get("timeLoss", "0"))
+            delay += float(el.get("departDelay", "0"))
+            em = el.find("emissions")
+            if em is not None:
+                co2 += float(em.get("CO2_abs", "0"))
+            el.clear()
+    truth.update(
+        trips=float(n),
+        arrived=float(arrived),
+        tripinfo_waiting_time_sum=wait,
+        tripinfo_time_loss_sum=loss,
+        tripinfo_depart_delay_sum=delay,
+        tripinfo_waiting_time_mean=wait / max(n, 1),
+        tripinfo_time_loss_mean=loss / max(n, 1),
+        tripinfo_depart_delay_mean=delay / max(n, 1),
+        co2_integrated_mg=co2,
+    )
+    root = ET.parse(os.path.join(outdir, "statistics.xml")).getroot()
+    v, tp, sf = root.find("vehicles"), root.find("teleports"), root.find("safety")
+    if v is not None:
+        truth.update(
+            loaded=float(v.get("loaded", "0")),
+            inserted=float(v.get("inserted", "0")),
+            running_at_end=float(v.get("running", "0")),
+            waiting_at_end=float(v.get("waiting", "0")),
+        )
+    if tp is not None:
+        truth["teleports"] = float(tp.get("total", "0"))
+    if sf is not None:
+        truth["collisions"] = float(sf.get("collisions", "0"))
+    return truth
+
+
+# ----------------------------------------------------------------------------------------------
+# The worker process
+
+
+def _die_with_parent() -> None:
+    """Linux: SIGKILL this worker when its parent dies, so no orphan outlives a killed driver."""
+    with contextlib.suppress(Exception):
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        if os.getppid() == 1:
+            os._exit(1)
+
+
+def worker_main(conn: Connection) -> None:
+    """Serve one run at a time: ("start", RunConfig) | ("tick", phase) | ("replay", cfg, phases)
+    | ("close",). Replies: ("rec", TickRecord) | ("done", RunSummary) | ("recs", [TickRecord])
+    | ("error", traceback text). Ctrl-C is the parent's to handle; the worker ignores SIGINT."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent()
+    sim: Simulation | None = None
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            break
+        op = msg[0]
+        if op == "close":
+            break
+        try:
+            if op == "start":
+                sim = Simulation(msg[1])
+                reply = _step_reply(sim, sim.start())
+            elif op == "tick":
+                if sim is None:
+                    raise RuntimeError("tick before start")
+                reply = _step_reply(sim, sim.tick(msg[1]))
+            elif op == "replay":
+                sim = Simulation(msg[1])
+                recs = [sim.start()]
+                for phase in msg[2]:
+                    recs.append(sim.tick(phase))
+                reply = ("recs", recs)
+            elif op == "bare":
+                sim = Simulation(msg[1])
+                sim.start(advance=False)
+                steps = sim.run_to_end()
+                sim.cleanup()
+                reply = ("bare", steps)
+            else:
+                raise ValueError(f"unknown message {op!r}")
+        except Exception:
+            cfg = sim.cfg if sim is not None else None
+            where = f"{cfg.scenario} seed {cfg.seed}: " if cfg is not None else ""
+            reply = ("error", where + traceback.format_exc())
+            if sim is not None:
+                sim.cleanup()
+                sim = None
+        try:
+            conn.send(reply)
+        except (BrokenPipeError, OSError):
+            break
+        if reply[0] == "done":
+            sim = None
+    if sim is not None:
+        sim.cleanup()
+
+
+def _step_reply(sim: Simulation, rec: TickRecord | None) -> tuple:
+    if rec is not None:
+        return ("rec", rec)
+    return ("done", sim.close())
