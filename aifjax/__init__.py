@@ -28,6 +28,7 @@ from aifjax.epistemic import (
     gaussian_pairwise_chernoff,
     gaussian_pairwise_kl,
     information_gain,
+    kernel_mixture_mi,
     mi_table,
     pairwise_mixture_mi,
 )
@@ -97,6 +98,7 @@ __all__ = [
     "greedy_rollout",
     "infer_states",
     "information_gain",
+    "kernel_mixture_mi",
     "log_likelihood",
     "log_normalise",
     "log_predict",

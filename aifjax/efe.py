@@ -27,9 +27,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from aifjax.epistemic import information_gain
-from aifjax.filtering import predict_all_actions, predict_model
-from aifjax.preference import pragmatic_value
-from aifjax.types import Array, EFEComponents, Model
+from aifjax.filtering import predict_model
+from aifjax.types import Array, EFEComponents, GaussianMITable, Model
 
 PyTree = Any
 
@@ -81,8 +80,15 @@ class RolloutConfig:
             raise ValueError(f"unroll must be >= 1, got {self.unroll}")
 
 
-def _take(tree: PyTree, a: Array) -> PyTree:
-    return jax.tree.map(lambda x: x[a], tree)
+def _take(tree: PyTree, onehot: Array) -> PyTree:
+    # Select slice a of every (A, ...) leaf as a one-hot weighted sum: it fuses with the
+    # element-wise work around it, where a dynamic gather would not (and is exact: 0 * x = 0 for
+    # finite x; leaves must be finite).
+    def pick(x: Array) -> Array:
+        mask = onehot.reshape(onehot.shape + (1,) * (x.ndim - 1))
+        return jnp.sum(jnp.where(mask, x, jnp.zeros((), x.dtype)), axis=0)
+
+    return jax.tree.map(pick, tree)
 
 
 def greedy_rollout(
@@ -105,25 +111,40 @@ def greedy_rollout(
     # gamma ** t in float64 numpy, as the published implementation computes it.
     discounts = jnp.asarray(float(config.gamma) ** np.arange(config.horizon), dtype=dtype)
     steps = jnp.arange(config.horizon, dtype=jnp.int32)
-    zeros = jax.tree.map(lambda x: jnp.zeros(x.shape[1:], x.dtype), probe.components)
+    # g and every component leaf are accumulated as one packed (N,) vector: one fused
+    # multiply-add per step instead of one per leaf.
+    leaves, treedef = jax.tree.flatten(probe.components)
+    shapes = [x.shape[1:] for x in leaves]
+    sizes = [int(np.prod(sh, dtype=np.int64)) for sh in shapes]
+    offsets = np.cumsum([1, *sizes])
+
+    def pack(g: Array, comps: PyTree) -> Array:
+        flat = [g.reshape(g.shape[0], 1)]
+        flat += [x.reshape(x.shape[0], -1).astype(dtype) for x in jax.tree.leaves(comps)]
+        return jnp.concatenate(flat, axis=1)  # (A, N)
 
     def body(carry, xs):
-        b, x, prev_choice, g_acc, c_acc = carry
+        b, x, prev_choice, acc = carry
         t, disc = xs
         s = score_fn(params, b, x)
         choice = jnp.argmin(s.g).astype(jnp.int32)
         greedy = prev_choice if config.lagged else choice
         a = jnp.where(t == 0, first_action, greedy)
-        g_acc = g_acc + disc * s.g[a]
-        c_acc = jax.tree.map(lambda acc, c: acc + disc * c[a], c_acc, s.components)
-        new = (_take(s.next_belief, a), _take(s.next_aux, a), choice, g_acc, c_acc)
+        onehot = jnp.arange(s.g.shape[0], dtype=jnp.int32) == a
+        acc = acc + disc * _take(pack(s.g, s.components), onehot)
+        new = (_take(s.next_belief, onehot), _take(s.next_aux, onehot), choice, acc)
         return new, a
 
-    init = (belief, aux, first_action, jnp.zeros((), dtype), zeros)
-    (_, _, _, g, comps), actions = jax.lax.scan(
+    init = (belief, aux, first_action, jnp.zeros((int(offsets[-1]),), dtype))
+    (_, _, _, acc), actions = jax.lax.scan(
         body, init, (steps, discounts), unroll=int(config.unroll)
     )
-    return Rollout(g=g, components=comps, actions=actions)
+    comp_leaves = [
+        acc[int(lo) : int(hi)].reshape(sh).astype(x.dtype)
+        for lo, hi, sh, x in zip(offsets[:-1], offsets[1:], shapes, leaves, strict=True)
+    ]
+    comps = jax.tree.unflatten(treedef, comp_leaves)
+    return Rollout(g=acc[0], components=comps, actions=actions)
 
 
 def greedy_efe(
@@ -140,6 +161,23 @@ def greedy_efe(
     return run(firsts)
 
 
+def _predict_all_fused(model: Model, belief: Array) -> Array:
+    # (A, F, S) as a broadcast-multiply-reduce: at these tiny sizes XLA fuses it with the
+    # surrounding element-wise work, where a dot would be a separate kernel per step.
+    trans = jnp.swapaxes(model.transitions, 0, 1)  # (A, F, S, S)
+    return jnp.sum(belief[None, :, :, None] * trans, axis=-2)
+
+
+def _information_gain_all(model: Model, q: Array) -> Array:
+    # (A, F) information gain of every predicted factor belief q (A, F, S).
+    if isinstance(model.epistemic, GaussianMITable):
+        kq = jnp.sum(model.epistemic.kernel[None, :, :, :] * q[:, :, None, :], axis=-1)
+        pos = q > 0
+        return -jnp.sum(jnp.where(pos, q * jnp.log(jnp.where(pos, kq, 1.0)), 0.0), axis=-1)
+    per_factor = jax.vmap(information_gain)  # over F
+    return jax.vmap(per_factor, in_axes=(None, None, 0))(model.obs, model.epistemic, q)
+
+
 def one_step_efe(
     model: Model, belief: Array, weights: Array, lam: float
 ) -> tuple[EFEComponents, Array]:
@@ -154,27 +192,25 @@ def one_step_efe(
     Returns:
       (EFEComponents with (A,) leaves, predicted beliefs (A, F, S)).
     """
-    q = predict_all_actions(model, belief)  # (A, F, S)
-    pv_af = jax.vmap(jax.vmap(pragmatic_value), in_axes=(0, None))(q, model.log_preference)
-    per_factor_ig = jax.vmap(information_gain)  # over F
-    ev_af = jax.vmap(per_factor_ig, in_axes=(None, None, 0))(model.obs, model.epistemic, q)
-    pv = pv_af @ weights
+    q = _predict_all_fused(model, belief)  # (A, F, S)
+    lp = model.log_preference[None, :, :]
+    pv_af = jnp.sum(jnp.where(q > 0, q * lp, 0.0), axis=-1)  # (A, F)
+    ev_af = _information_gain_all(model, q)
+    pv = jnp.sum(pv_af * weights[None, :], axis=-1)
     ev = jnp.sum(ev_af, axis=-1)
     return EFEComponents(pv=pv, ev=ev, g=-(pv + lam * ev)), q
 
 
 def model_score_fn(lam: float) -> ScoreFn:
-    """The paper-faithful ScoreFn for ``greedy_efe``: params = Model, aux = weights (F,)."""
+    """The paper-faithful ScoreFn for ``greedy_efe`` with constant pragmatic weights.
 
-    def score(model: Model, belief: Array, weights: Array) -> OneStep:
+    params = (model, weights (F,)); belief (F, S); aux is unused (pass ``None``).
+    """
+
+    def score(params: tuple[Model, Array], belief: Array, aux: None) -> OneStep:
+        model, weights = params
         comps, q = one_step_efe(model, belief, weights, lam)
-        a = q.shape[0]
-        return OneStep(
-            g=comps.g,
-            components=comps,
-            next_belief=q,
-            next_aux=jnp.broadcast_to(weights, (a, *weights.shape)),
-        )
+        return OneStep(g=comps.g, components=comps, next_belief=q, next_aux=aux)
 
     return score
 

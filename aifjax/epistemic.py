@@ -101,8 +101,19 @@ def pairwise_mixture_mi(weights: Array, divergence: Array) -> Array:
     """
     log_w = jnp.log(weights)
     inner = logsumexp(log_w[None, :] - divergence, axis=-1)  # (S,)
-    # States of zero weight contribute 0; their inner term is finite but must not multiply NaN.
+    # States of zero weight contribute 0; their inner term may be -inf and must not give NaN.
     return -jnp.sum(jnp.where(weights > 0, weights * inner, 0.0))
+
+
+def kernel_mixture_mi(weights: Array, kernel: Array) -> Array:
+    """``pairwise_mixture_mi`` from the precomputed kernel K = exp(-D): -sum_i q_i log (K q)_i.
+
+    (K q)_i >= q_i because K has a unit diagonal, so every state of nonzero weight has a positive
+    argument; this form costs one (S, S) matmul and is what the planners use.
+    """
+    kq = kernel @ weights
+    safe = jnp.where(weights > 0, kq, 1.0)
+    return -jnp.sum(jnp.where(weights > 0, weights * jnp.log(safe), 0.0))
 
 
 def categorical_mi(weights: Array, matrix: Array, column_entropy: Array | None = None) -> Array:
@@ -128,7 +139,7 @@ def gaussian_mi_table(obs: GaussianObs, estimator: MIEstimator = "kl") -> Gaussi
         div = -jnp.logaddexp(-kl, -bh) + jnp.log(2.0)
     else:
         raise ValueError(f"estimator must be 'kl', 'bhattacharyya' or 'mean', got {estimator!r}")
-    return GaussianMITable(divergence=div)
+    return GaussianMITable(divergence=div, kernel=jnp.exp(-div))
 
 
 def categorical_mi_table(obs: CategoricalObs) -> CategoricalMITable:
@@ -153,5 +164,5 @@ def information_gain(obs: ObsModel, table: MITable, belief: Array) -> Array:
     if isinstance(obs, CategoricalObs):
         return categorical_mi(belief, obs.matrix, table.column_entropy)
     if isinstance(obs, GaussianObs):
-        return pairwise_mixture_mi(belief, table.divergence)
+        return kernel_mixture_mi(belief, table.kernel)
     raise TypeError(f"unknown observation model type {type(obs).__name__}")

@@ -48,7 +48,8 @@ class GaussianMITable(NamedTuple):
     (S, S) log-sum-exp (Kolchinsky and Tracey 2017; see ``aifjax.epistemic``).
     """
 
-    divergence: Array  # (S, S)
+    divergence: Array  # (S, S) D[i, j], zero diagonal
+    kernel: Array  # (S, S) exp(-D[i, j]), precomputed so each estimate is one matmul
 
 
 class CategoricalMITable(NamedTuple):
