@@ -6,6 +6,7 @@ enumeration or greedy rollout, an optax-like ``Agent``); the paper's traffic ins
 ``aifjax.traffic``.
 """
 
+from aifjax.agent import Agent, AgentConfig, AgentState, AgentTrace, make_agent
 from aifjax.efe import (
     OneStep,
     Rollout,
@@ -43,6 +44,7 @@ from aifjax.filtering import (
     predict_model,
     update,
 )
+from aifjax.fitting import fit_gaussians
 from aifjax.model import make_model, num_actions
 from aifjax.observation import (
     categorical_obs,
@@ -69,6 +71,10 @@ from aifjax.types import (
 )
 
 __all__ = [
+    "Agent",
+    "AgentConfig",
+    "AgentState",
+    "AgentTrace",
     "CategoricalMITable",
     "CategoricalObs",
     "EFEComponents",
@@ -89,6 +95,7 @@ __all__ = [
     "enumerate_policies",
     "exhaustive_efe",
     "expected_trajectory",
+    "fit_gaussians",
     "gaussian_log_preference",
     "gaussian_mi_table",
     "gaussian_obs",
@@ -103,6 +110,7 @@ __all__ = [
     "log_normalise",
     "log_predict",
     "log_update",
+    "make_agent",
     "make_model",
     "mi_table",
     "model_log_likelihood",

@@ -1,0 +1,153 @@
+"""An optax-like active-inference agent: ``init`` / ``step`` as pure functions in a NamedTuple.
+
+One step (SPEC 6.3): infer states (log-space Bayes update of the carried prior with the
+observation), plan (expected free energy of every policy: exhaustive to depth K, or each first
+action followed by a greedy continuation to horizon H), act (best policy's first action, or a draw
+from the marginal of q(pi) = softmax(-precision * G)), and carry the prior for the next step
+(the posterior predicted through the chosen action).
+
+Interface (STYLE): ``init(model) -> state``; ``step(model, state, obs, key) -> (state, action,
+trace)``. Write it for one simulation and batch with ``jax.vmap`` (``in_axes=None`` for a shared
+model). Shapes: F factors, S states, A joint actions, P policies.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from aifjax.efe import (
+    RolloutConfig,
+    enumerate_policies,
+    exhaustive_efe,
+    greedy_efe,
+    model_score_fn,
+    one_step_efe,
+)
+from aifjax.filtering import infer_states, predict_model
+from aifjax.types import Array, EFEComponents, Model
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Structure and hyperparameters of an ``Agent`` (static; holds no arrays).
+
+    planner: "greedy" (each first action then a greedy continuation to ``horizon``) or
+      "exhaustive" (all A^depth action sequences).
+    horizon: H of the greedy planner. depth: K of the exhaustive planner.
+    gamma: discount (step t weighted gamma^t). lam: epistemic weight lambda in G = -(PV + lam EV).
+    selection: "deterministic" (first action of the policy of least G; ties to the lowest index)
+      or "stochastic" (a draw from the first-action marginal of softmax(-precision * G)).
+    precision: the policy precision of that softmax (also reported in the trace).
+    lagged: the greedy continuation's choice rule (see ``RolloutConfig.lagged``).
+    unroll: scan unroll of the greedy rollout (performance only).
+    """
+
+    planner: Literal["greedy", "exhaustive"] = "greedy"
+    horizon: int = 500
+    depth: int = 1
+    gamma: float = 0.99
+    lam: float = 0.5
+    selection: Literal["deterministic", "stochastic"] = "deterministic"
+    precision: float = 16.0
+    lagged: bool = False
+    unroll: int = 5
+
+    def __post_init__(self) -> None:
+        if self.planner not in ("greedy", "exhaustive"):
+            raise ValueError(f"planner must be 'greedy' or 'exhaustive', got {self.planner!r}")
+        if self.selection not in ("deterministic", "stochastic"):
+            raise ValueError(
+                f"selection must be 'deterministic' or 'stochastic', got {self.selection!r}"
+            )
+        if int(self.depth) < 1:
+            raise ValueError(f"depth must be >= 1, got {self.depth}")
+        if not float(self.precision) > 0:
+            raise ValueError(f"precision must be > 0, got {self.precision}")
+        if not float(self.lam) >= 0:
+            raise ValueError(f"lam must be >= 0, got {self.lam}")
+        # horizon, gamma and unroll are checked by RolloutConfig
+        RolloutConfig(self.horizon, self.gamma, self.lagged, self.unroll)
+
+
+class AgentState(NamedTuple):
+    prior: Array  # (F, S) belief before the next observation
+    step: Array  # () int32 number of steps taken
+
+
+class AgentTrace(NamedTuple):
+    """Everything needed to read off why an action was chosen (SPEC 6.4)."""
+
+    prior: Array  # (F, S) belief before the observation
+    posterior: Array  # (F, S) belief after it
+    predicted: Array  # (A, F, S) one-step predicted belief under each action
+    one_step: EFEComponents  # (A,) leaves: one-step PV, EV, G of each action
+    policies: Array  # (P, K) int32 first actions (greedy: (A, 1)) or action sequences
+    policy_efe: EFEComponents  # (P,) leaves: PV, EV, G of each policy (discounted sums)
+    action_probs: Array  # (A,) first-action marginal of softmax(-precision * G)
+    action: Array  # () int32 the chosen joint action
+
+
+class Agent(NamedTuple):
+    init: Callable[[Model], AgentState]
+    step: Callable[[Model, AgentState, Array, Array], tuple[AgentState, Array, AgentTrace]]
+
+
+def make_agent(config: AgentConfig = AgentConfig()) -> Agent:
+    """Build an ``Agent`` whose ``init``/``step`` close over ``config``.
+
+    The pragmatic weights of the factors are equal (PV is the plain sum over factors); a caller
+    that needs other weights composes ``infer_states``, ``greedy_efe``/``exhaustive_efe`` itself.
+    """
+    rollout = RolloutConfig(config.horizon, config.gamma, config.lagged, config.unroll)
+    score = model_score_fn(config.lam)
+
+    def init(model: Model) -> AgentState:
+        return AgentState(prior=model.initial, step=jnp.zeros((), jnp.int32))
+
+    def plan(model: Model, belief: Array) -> tuple[Array, EFEComponents]:
+        n_act = model.transitions.shape[1]
+        weights = jnp.ones(model.transitions.shape[:1], belief.dtype)
+        if config.planner == "greedy":
+            r = greedy_efe(score, rollout, (model, weights), belief, None, n_act)
+            return np.arange(n_act, dtype=np.int32)[:, None], r.components
+        pols = enumerate_policies(n_act, config.depth)
+        comps = exhaustive_efe(model, belief, pols, weights, gamma=config.gamma, lam=config.lam)
+        return pols, comps
+
+    def step(
+        model: Model, state: AgentState, obs: Array, key: Array
+    ) -> tuple[AgentState, Array, AgentTrace]:
+        n_act = model.transitions.shape[1]
+        posterior = infer_states(model, state.prior, obs)
+        weights = jnp.ones(model.transitions.shape[:1], posterior.dtype)
+        one, predicted = one_step_efe(model, posterior, weights, config.lam)
+        pols, comps = plan(model, posterior)
+        q_pi = jax.nn.softmax(-config.precision * comps.g)
+        firsts = jnp.asarray(pols[:, 0])
+        onehot = firsts[:, None] == jnp.arange(n_act, dtype=jnp.int32)[None, :]  # (P, A)
+        probs = jnp.sum(jnp.where(onehot, q_pi[:, None], 0.0), axis=0)
+        if config.selection == "deterministic":
+            action = firsts[jnp.argmin(comps.g)]
+        else:
+            action = jax.random.categorical(key, jnp.log(probs)).astype(jnp.int32)
+        action = action.astype(jnp.int32)
+        new_state = AgentState(prior=predict_model(model, posterior, action), step=state.step + 1)
+        trace = AgentTrace(
+            prior=state.prior,
+            posterior=posterior,
+            predicted=predicted,
+            one_step=one,
+            policies=jnp.asarray(pols),
+            policy_efe=comps,
+            action_probs=probs,
+            action=action,
+        )
+        return new_state, action, trace
+
+    return Agent(init=init, step=step)
