@@ -1,0 +1,100 @@
+"""Replay a published trace file through a controller and count phase mismatches (SPEC 6.2).
+
+    python -m benchmarks.replay_traces PATH.csv [--controller aif_reference] [--model TOML]
+
+Feeds each seed's logged observations (observed counts, CO2, bus counts) in time order through the
+controller from its initial state, all seeds in one jitted, vmapped scan, and compares the decided
+phase with the logged ``phase`` column. Prints one line per seed, then ``mismatches: N of M ticks``;
+exits 0 only when N = 0. A malformed file exits 2 with the offending row named.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from aifjax.traffic.controller import get_controller
+from aifjax.traffic.replay import replay
+from aifjax.traffic.rule_based import RuleBasedParams
+from aifjax.traffic.types import Observation
+from benchmarks.common import PAPER_MODEL, PHASE_OF_ACTION, load_model, read_traces, stack_runs
+
+
+def controller_and_params(name: str, model_path: str | Path):
+    """The controller named ``name`` with its params and the settings of its mode from the file."""
+    spec = load_model(model_path)
+    if name == "aif_reference":
+        return get_controller(name, horizon=spec.reference.horizon), spec.model
+    if name == "aif":
+        p = spec.paper
+        options = dict(
+            horizon=p.horizon, depth=p.depth, rescale=p.rescale, mi_estimator=p.mi_estimator
+        )
+        return get_controller(name, **options), spec.model
+    if name in ("rule_based", "rule_based_fixed"):
+        return get_controller(name), RuleBasedParams()
+    raise SystemExit(f"error: --controller {name!r} cannot replay a trace file")
+
+
+def replay_file(path: str | Path, controller, params):
+    """Returns (runs, batch, actions (R, T), traces, seconds of the timed call, compile seconds)."""
+    runs = read_traces(path)
+    batch = stack_runs(runs)
+    obs = Observation(
+        jnp.asarray(batch["count"]), jnp.asarray(batch["co2"]), jnp.asarray(batch["bus"])
+    )
+    valid = jnp.asarray(batch["valid"])
+    keys = jax.vmap(jax.random.key)(jnp.asarray([r.seed for r in runs]))
+    fn = jax.jit(jax.vmap(lambda o, v, k: replay(controller, params, o, v, k)))
+    start = time.perf_counter()
+    compiled = fn.lower(obs, valid, keys).compile()
+    compile_s = time.perf_counter() - start
+    start = time.perf_counter()
+    actions, traces = jax.block_until_ready(compiled(obs, valid, keys))
+    run_s = time.perf_counter() - start
+    return runs, batch, np.asarray(actions), traces, run_s, compile_s
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.replay_traces", description=__doc__)
+    parser.add_argument("path", help="trace CSV (SPEC 6.2 columns)")
+    parser.add_argument("--controller", default="aif_reference")
+    parser.add_argument("--model", default=str(PAPER_MODEL), help="model TOML")
+    parser.add_argument("--float32", action="store_true", help="do not enable float64")
+    args = parser.parse_args(argv)
+    if not args.float32:
+        jax.config.update("jax_enable_x64", True)
+    try:
+        controller, params = controller_and_params(args.controller, args.model)
+        runs, batch, actions, _, run_s, compile_s = replay_file(args.path, controller, params)
+    except (ValueError, KeyError, FileNotFoundError) as err:
+        print(f"error: {err.args[0] if err.args else err}", file=sys.stderr)
+        return 2
+    phase = np.asarray(PHASE_OF_ACTION)[actions]
+    mismatch = (phase != batch["phase"]) & batch["valid"]
+    for i, run in enumerate(runs):
+        n = int(batch["valid"][i].sum())
+        bad = np.nonzero(mismatch[i])[0]
+        first = (
+            f" (first at t = {run.time[bad[0]]:g} s, row {run.rows[bad[0]]})" if bad.size else ""
+        )
+        print(f"scenario {run.scenario} seed {run.seed}: {n} ticks, {bad.size} mismatches{first}")
+    total, ticks = int(mismatch.sum()), int(batch["valid"].sum())
+    print(
+        f"# {args.controller}: {len(runs)} runs in one jitted scan, {run_s:.3f} s "
+        f"({1e3 * run_s / ticks:.4f} ms per decision; compile {compile_s:.2f} s apart) on "
+        f"{jax.devices()[0].device_kind}, jax {jax.__version__}",
+        file=sys.stderr,
+    )
+    print(f"mismatches: {total} of {ticks} ticks")
+    return 0 if total == 0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
