@@ -24,7 +24,7 @@ Array = jax.Array
 
 NUM_DIRECTIONS = 2
 DIRECTION_NAMES = ("NS", "EW")
-MI_ESTIMATORS = ("kl", "bhattacharyya", "mid")
+MI_ESTIMATORS = ("kl", "bhattacharyya", "mean")
 
 
 class TrafficModel(NamedTuple):
