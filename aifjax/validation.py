@@ -12,6 +12,10 @@ import jax
 import numpy as np
 
 
+def _idx(a: object) -> tuple[int, ...]:
+    return tuple(int(i) for i in np.atleast_1d(np.asarray(a)))
+
+
 def is_concrete(*xs: object) -> bool:
     """True when none of ``xs`` is a JAX tracer (value checks are possible)."""
     return not any(isinstance(x, jax.core.Tracer) for x in xs)
@@ -53,13 +57,13 @@ def check_stochastic(name: str, x: object, axis: int, atol: float | None = None)
     check_finite(name, a)
     if np.any(a < 0):
         bad = np.argwhere(a < 0)[0]
-        raise ValueError(f"{name} (shape {a.shape}) has a negative entry at index {tuple(bad)}")
+        raise ValueError(f"{name} (shape {a.shape}) has a negative entry at index {_idx(bad)}")
     sums = a.sum(axis=axis)
     if not np.allclose(sums, 1.0, atol=atol, rtol=0):
         bad = np.argwhere(~np.isclose(sums, 1.0, atol=atol, rtol=0))[0]
         raise ValueError(
             f"{name} (shape {a.shape}) must sum to 1 along axis {axis}; "
-            f"the slice at index {tuple(bad)} sums to {sums[tuple(bad)]:.6g}"
+            f"the slice at index {_idx(bad)} sums to {sums[_idx(bad)]:.6g}"
         )
 
 
@@ -67,18 +71,28 @@ def check_positive_definite(name: str, covs: object) -> None:
     """``covs`` (..., O, O): symmetric and positive definite in every slice."""
     a = np.asarray(covs, dtype=np.float64)
     check_finite(name, a)
-    asym = np.abs(a - np.swapaxes(a, -1, -2)).max(axis=(-1, -2)) if a.size else np.zeros(0)
-    scale = np.abs(a).max(axis=(-1, -2)) if a.size else np.zeros(0)
-    bad = np.argwhere(asym > 1e-6 * np.maximum(scale, 1e-300))
-    if bad.size:
-        raise ValueError(f"{name} (shape {a.shape}) is not symmetric at index {tuple(bad[0])}")
-    eig = np.linalg.eigvalsh(a)
-    lo = eig[..., 0]
-    hi = eig[..., -1]
-    bad = np.argwhere(~(lo > 1e-12 * np.maximum(hi, 1e-300)))
-    if bad.size:
-        idx = tuple(bad[0])
+    if a.ndim < 2 or a.shape[-1] != a.shape[-2]:
+        raise ValueError(f"{name} must be square in its last two axes, got shape {a.shape}")
+    lead = a.shape[:-2]
+
+    def where(mask: np.ndarray) -> str:
+        if not lead:
+            return ""
+        return f" at index {_idx(np.argwhere(mask)[0])}"
+
+    flat = a.reshape(-1, *a.shape[-2:])
+    asym = np.abs(flat - np.swapaxes(flat, -1, -2)).max(axis=(-1, -2)).reshape(lead)
+    scale = np.abs(flat).max(axis=(-1, -2)).reshape(lead)
+    bad = asym > 1e-6 * np.maximum(scale, 1e-300)
+    if np.any(bad):
+        raise ValueError(f"{name} (shape {a.shape}) is not symmetric{where(bad)}")
+    eig = np.linalg.eigvalsh(flat)
+    lo = eig[:, 0].reshape(lead)
+    hi = eig[:, -1].reshape(lead)
+    bad = ~(lo > 1e-12 * np.maximum(hi, 1e-300))
+    if np.any(bad):
+        smallest = float(lo[tuple(np.argwhere(bad)[0])]) if lead else float(lo)
         raise ValueError(
-            f"{name} (shape {a.shape}) is not positive definite at index {idx} "
-            f"(smallest eigenvalue {lo[idx]:.3g})"
+            f"{name} (shape {a.shape}) is not positive definite{where(bad)} "
+            f"(smallest eigenvalue {smallest:.3g})"
         )
