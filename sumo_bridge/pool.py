@@ -119,17 +119,23 @@ class SumoPool:
         *,
         max_ticks: int | None = None,
         max_time: float | None = None,
+        measure_mode: str = "ordered",
+        trip_outputs: bool = True,
         cache_dir: str | None = None,
     ):
         if workers < 1:
             raise ValueError(f"workers: expected >= 1, got {workers}")
         if timeout_s <= 0:
             raise ValueError(f"timeout_s: expected > 0, got {timeout_s}")
+        if measure_mode not in ("ordered", "edge"):
+            raise ValueError(f"measure_mode: expected 'ordered' or 'edge', got {measure_mode!r}")
         self.scenario = scenario
         self.files: SumoFiles = build_scenario(scenario, cache_dir)
         self.timeout_s = float(timeout_s)
         self.max_ticks = max_ticks
         self.max_time = max_time
+        self.measure_mode = measure_mode
+        self.trip_outputs = trip_outputs
         self.sumo_version = sumo_version()
         self.errors: list[BridgeError] = []
         self._slots: list[_Slot | None] = [None] * workers
@@ -181,6 +187,8 @@ class SumoPool:
             disturbances=sc.disturbances,
             max_ticks=self.max_ticks,
             max_time=self.max_time,
+            measure_mode=self.measure_mode,
+            trip_outputs=self.trip_outputs,
         )
         return replace(cfg, **overrides)
 
@@ -244,6 +252,38 @@ class SumoPool:
             self._rows[i].phases.append(p)
             self._send(i, ("tick", p))
         return self._collect(live)
+
+    def bare_runs(
+        self, seeds: Sequence[int], trip_outputs: bool | None = None
+    ) -> list[tuple[int, float]]:
+        """Baseline: each seed stepped to the end with the static program and no measurement,
+        handed to whichever worker is free; returns (steps, end time) per seed. Unsupervised.
+        `trip_outputs` (default: the pool's) keeps SUMO's tripinfo/emission/statistics outputs."""
+        outputs = self.trip_outputs if trip_outputs is None else trip_outputs
+        if self._rows and not all(r.done for r in self._rows):
+            raise RuntimeError("bare_runs() while runs are still live")
+        todo = list(enumerate(seeds))
+        out: dict[int, tuple[int, float]] = {}
+        busy: dict[Connection, int] = {}
+        idle = [s for s in self._slots if s is not None]
+        while todo or busy:
+            while todo and idle:
+                slot = idle.pop()
+                k, seed = todo.pop(0)
+                cfg = self.run_config(seed, measure=False, initial_phase=None, trip_outputs=outputs)
+                slot.conn.send(("bare", cfg))
+                busy[slot.conn] = k
+            ready = wait(list(busy), timeout=self.timeout_s * 100)
+            if not ready:
+                raise BridgeError(f"bare runs: no worker answered within {self.timeout_s * 100} s")
+            for conn in ready:
+                kind, payload = conn.recv()
+                k = busy.pop(conn)  # type: ignore[call-overload]
+                if kind != "bare":
+                    raise BridgeError(f"bare run of seed {seeds[k]} failed: {payload}")
+                out[k] = payload
+                idle.append(next(s for s in self._slots if s is not None and s.conn is conn))
+        return [out[k] for k in range(len(seeds))]
 
     @property
     def all_done(self) -> bool:

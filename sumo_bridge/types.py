@@ -99,6 +99,8 @@ class RunSummary:
     end_time: float
     truncated: bool  # stopped by max_ticks / max_time before the network was empty
     truth: dict[str, float] = field(default_factory=dict)
+    # accident_{victim,lane,position,stop_time,end,end_time} when the S4 accident happened
+    events: dict[str, Any] = field(default_factory=dict)
     retried: bool = False  # a first attempt failed and this is the replayed retry
 
     failed = False

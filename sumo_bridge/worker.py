@@ -51,6 +51,11 @@ class RunConfig:
     max_ticks: int | None = None  # stop after this many decision ticks (truncated run)
     max_time: float | None = None  # stop once simulation time reaches this (e.g. DQN's 4000 s)
     measure: bool = True  # False: bare stepping (benchmark baseline), no per-tick records
+    # "ordered": per-vehicle values summed in vehicle.getIDList order (the published runner's
+    # order); "edge": SUMO's own per-edge sums (edge.getCO2Emission / getWaitingTime), fewer calls.
+    # Both match the published traces to the same few ulps (per-vehicle CO2 already differs there).
+    measure_mode: str = "ordered"
+    trip_outputs: bool = True  # tripinfo (+ emissions device) and statistics for the truth
     fault: tuple[str, int] | None = None  # test hook: ("raise" | "hang" | "exit", at_tick)
 
 
@@ -75,6 +80,7 @@ class Simulation:
         self._lane_len = 0.0
         self._running = False
         self._truncated = False
+        self._events: dict[str, object] = {}
 
     # -- lifecycle ---------------------------------------------------------------------------
 
@@ -91,7 +97,7 @@ class Simulation:
             "--no-step-log", "--no-warnings",
             "--seed", str(cfg.seed),
         ]  # fmt: skip
-        if cfg.measure:
+        if cfg.trip_outputs:
             cmd += [
                 "--tripinfo-output", os.path.join(out, "tripinfo.xml"),
                 "--tripinfo-output.write-unfinished", "true",
@@ -139,7 +145,7 @@ class Simulation:
             self._running = False
         truth: dict[str, float] = {}
         try:
-            if self.cfg.measure and self._outdir is not None:
+            if self.cfg.trip_outputs and self._outdir is not None:
                 truth = _read_truth(self._outdir)
                 truth["pending_max"] = float(self._pending_max)
                 truth["pending_mean"] = self._pending_sum / max(self._ticks, 1)
@@ -153,6 +159,7 @@ class Simulation:
             end_time=self._time,
             truncated=self._truncated,
             truth=truth,
+            events=dict(self._events),
         )
 
     def cleanup(self) -> None:
@@ -211,30 +218,59 @@ class Simulation:
                         best, victim = pos, v
             if victim is not None:
                 self._victim, self._stop_time, self._acc_state = victim, t, "active"
+                self._events.update(
+                    accident_victim=victim,
+                    accident_lane=veh.getLaneIndex(victim),
+                    accident_position=best,
+                    accident_stop_time=t,
+                )
                 veh.setSpeed(victim, 0.0)
                 veh.setSpeedMode(victim, 0)
             return
         victim = self._victim
         assert victim is not None
         if t >= self._stop_time + dist.accident_duration_s:
-            with contextlib.suppress(libsumo.TraCIException):
+            try:
                 veh.remove(victim)
+                self._events.update(accident_end="removed", accident_end_time=t)
+            except libsumo.TraCIException:
+                self._events.update(accident_end="left", accident_end_time=t)
             self._acc_state = "over"
             return
         try:
             veh.setSpeed(victim, 0.0)
         except libsumo.TraCIException:  # the victim has left the network: the accident is over
             self._acc_state = "over"
+            self._events.update(accident_end="left", accident_end_time=t)
 
     def _measure(self, t: float) -> TickRecord:
-        """SPEC 4: counts and sums over the incoming edges, summed in vehicle.getIDList order."""
+        """SPEC 4: counts and sums over the incoming edges, summed in vehicle.getIDList order
+        ("ordered") or by SUMO per edge ("edge"). Vehicle class is the vehicle's type id."""
         veh, edge = libsumo.vehicle, libsumo.edge
         where: dict[str, int] = {}
-        for e, d in self._edge_dir:
-            for v in edge.getLastStepVehicleIDs(e):
-                where[v] = d
         count, heavy, bus = [0, 0], [0, 0], [0, 0]
         idle, co2 = [0.0, 0.0], [0.0, 0.0]
+        if self.cfg.measure_mode == "edge":
+            kind_of = self._kind
+            for e, d in self._edge_dir:
+                ids = edge.getLastStepVehicleIDs(e)
+                if not ids:
+                    continue
+                count[d] += len(ids)
+                for v in ids:
+                    k = kind_of.get(v)
+                    if k is None:
+                        k = kind_of[v] = HEAVY_TYPES.get(veh.getTypeID(v), 0)
+                    if k:
+                        heavy[d] += 1
+                        if k == 2:
+                            bus[d] += 1
+                idle[d] += edge.getWaitingTime(e)
+                co2[d] += edge.getCO2Emission(e)
+        else:
+            for e, d in self._edge_dir:
+                for v in edge.getLastStepVehicleIDs(e):
+                    where[v] = d
         if where:
             kind_of, get_wait, get_co2 = self._kind, veh.getWaitingTime, veh.getCO2Emission
             for v in veh.getIDList():
@@ -369,7 +405,7 @@ def worker_main(conn: Connection) -> None:
                 sim.start(advance=False)
                 steps = sim.run_to_end()
                 sim.cleanup()
-                reply = ("bare", steps)
+                reply = ("bare", (steps, sim._time))
             else:
                 raise ValueError(f"unknown message {op!r}")
         except Exception:
