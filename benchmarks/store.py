@@ -1,0 +1,81 @@
+"""Sweep results on disk: one file pair per finished run, written atomically, merged at the end.
+
+A run's key is (scenario, controller, seed, config hash). `runs/<key>.json` (its row of
+runs.parquet) is written after `ticks/<key>.parquet` (its per-tick records), each through a
+temporary file and `os.replace`, so a key whose JSON exists is complete; a rerun skips it. An
+interrupted sweep therefore loses at most the runs in flight.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+
+def run_key(scenario: int, controller: str, seed: int, config_hash: str) -> str:
+    return f"S{scenario}__{controller}__seed{seed}__{config_hash}"
+
+
+def _atomic_write(path: Path, write) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _json_safe(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if hasattr(value, "item"):
+        return _json_safe(value.item())
+    return value
+
+
+class RunStore:
+    def __init__(self, out_dir: str | Path):
+        self.out = Path(out_dir)
+        self.runs_dir = self.out / "runs"
+        self.ticks_dir = self.out / "ticks"
+
+    def done_keys(self) -> set[str]:
+        if not self.runs_dir.is_dir():
+            return set()
+        done = set()
+        for p in self.runs_dir.glob("*.json"):
+            row = json.loads(p.read_text())
+            if row.get("status") == "ok":
+                done.add(p.stem)
+        return done
+
+    def write(self, key: str, row: dict[str, Any], ticks: pd.DataFrame | None) -> None:
+        if ticks is not None:
+            _atomic_write(self.ticks_dir / f"{key}.parquet", lambda t: ticks.to_parquet(t))
+        text = json.dumps({k: _json_safe(v) for k, v in row.items()}, indent=1, sort_keys=True)
+        _atomic_write(self.runs_dir / f"{key}.json", lambda t: Path(t).write_text(text))
+
+    def load_runs(self, keys: Iterable[str] | None = None) -> pd.DataFrame:
+        paths = sorted(self.runs_dir.glob("*.json")) if self.runs_dir.is_dir() else []
+        wanted = None if keys is None else set(keys)
+        rows = [json.loads(p.read_text()) for p in paths if wanted is None or p.stem in wanted]
+        return pd.DataFrame(rows)
+
+    def load_ticks(self, keys: Iterable[str]) -> pd.DataFrame:
+        frames = []
+        for key in keys:
+            p = self.ticks_dir / f"{key}.parquet"
+            if p.is_file():
+                frames.append(pd.read_parquet(p))
+        return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()

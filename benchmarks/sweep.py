@@ -1,0 +1,376 @@
+"""The paper's evaluation end to end: scenarios x controllers x seeds, report and figures.
+
+    python -m benchmarks.sweep [--config PATH] [--scenarios 1 2 ...] [--controllers NAME ...]
+        [--seeds A-B] [--workers W] [--out DIR] [--executor local|ray] [--net PATH --routes PATH]
+
+Each finished run is written as it completes (benchmarks.store), keyed by (scenario, controller,
+seed, config hash); a rerun skips finished keys and retries failed ones. At the end the per-run
+files are merged into runs.parquet, ticks.parquet and summary.csv, and report.md and its figures
+are written (benchmarks.report). All configuration is validated before any simulation starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+import tomllib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+import pandas as pd
+
+from aifjax.traffic.controller import CONTROLLERS, Controller, get_controller
+from aifjax.traffic.rule_based import RuleBasedParams
+from aifjax.traffic.sensor import SensorConfig
+from benchmarks.common import load_model
+from benchmarks.driver import RunOutput, run_chunk
+from benchmarks.store import RunStore, run_key
+from benchmarks.sweep_config import (
+    REPO_ROOT,
+    SweepConfig,
+    SweepConfigError,
+    config_hash,
+    load_sweep,
+    parse_seeds,
+    resolve_path,
+)
+from sumo_bridge.pool import SumoPool
+from sumo_bridge.scenario import Scenario, load_scenario, parse_scenario
+
+DEFAULT_CONFIG = REPO_ROOT / "configs" / "sweeps" / "quick.toml"
+
+
+@dataclass(frozen=True)
+class Job:
+    """A chunk of seeds of one (scenario, controller), run in one lockstep batch."""
+
+    scenario: int
+    controller: str
+    seeds: tuple[int, ...]
+
+
+# -- preparation: everything that can be wrong is found here, before any simulation ------------
+
+
+def scenario_for(cfg: SweepConfig, number: int) -> Scenario:
+    """The sweep's network with the disturbances of S<number>."""
+    if cfg.net_file is not None:
+        # The user's files with the paper scenario's direction mapping, signal and disturbances.
+        with (REPO_ROOT / "configs" / "scenarios" / "reference.toml").open("rb") as f:
+            table = tomllib.load(f)
+        table["name"] = "user"
+        table["network"] = {
+            "kind": "files",
+            "net_file": str(Path(cfg.net_file).resolve()),
+            "route_files": [str(Path(cfg.route_file).resolve())],
+        }
+        return parse_scenario(table, "--net/--routes").with_disturbances(f"S{number}")
+    return load_scenario(cfg.network, f"S{number}")
+
+
+def dqn_checkpoint_path(cfg: SweepConfig, number: int) -> Path:
+    return resolve_path(cfg.dqn_checkpoints) / f"dqn_S{number}.ckpt"
+
+
+def controller_params(cfg: SweepConfig, name: str, number: int) -> tuple[Any, str]:
+    """(params, hash of what determines them) of controller `name` in scenario S<number>."""
+    if name in ("rule_based", "rule_based_fixed"):
+        params = RuleBasedParams()
+        return params, config_hash(name, params._asdict())
+    if name in ("aif_reference", "aif"):
+        path = resolve_path(cfg.model)
+        spec = load_model(path)
+        return spec.model, config_hash(name, path.read_bytes().decode())
+    if name == "dqn":
+        from benchmarks.train_dqn import load_policy
+
+        path = dqn_checkpoint_path(cfg, number)
+        if not path.is_file():
+            raise SweepConfigError(
+                f"dqn: no checkpoint for scenario {number} at {path} "
+                f"(train one: python -m benchmarks.train_dqn --scenario {number} --ship)"
+            )
+        params = load_policy(path)
+        return params, config_hash(name, path.read_bytes().hex())
+    raise SweepConfigError(f"controller {name!r} has no parameter recipe in the sweep")
+
+
+def controller_for(cfg: SweepConfig, name: str) -> Controller:
+    if name in ("aif_reference", "aif"):
+        spec = load_model(resolve_path(cfg.model))
+        settings = spec.reference if name == "aif_reference" else spec.paper
+        return get_controller(name, **_mode_options(name, settings))
+    return get_controller(name)
+
+
+def _mode_options(name: str, settings: Any) -> dict[str, Any]:
+    if name == "aif_reference":
+        return {"horizon": settings.horizon}
+    return {"settings": settings}
+
+
+def sensor_for(scenario: Scenario) -> SensorConfig:
+    return SensorConfig(occlusion=bool(scenario.disturbances.occlusion))
+
+
+def validate(cfg: SweepConfig) -> dict[tuple[int, str], str]:
+    """Checks the whole sweep; returns the config hash of each (scenario, controller)."""
+    unknown = [c for c in cfg.controllers if c not in CONTROLLERS]
+    if unknown:
+        raise SweepConfigError(
+            f"unknown controller(s) {unknown}; known: {', '.join(sorted(CONTROLLERS))}"
+        )
+    if (cfg.net_file is None) != (cfg.route_file is None):
+        raise SweepConfigError("--net and --routes go together")
+    for p in (cfg.net_file, cfg.route_file):
+        if p is not None and not Path(p).is_file():
+            raise SweepConfigError(f"file not found: {p}")
+    hashes = {}
+    for number in cfg.scenarios:
+        scenario = scenario_for(cfg, number)
+        for name in cfg.controllers:
+            controller_for(cfg, name)
+            _, h = controller_params(cfg, name, number)
+            hashes[(number, name)] = config_hash(scenario.content_hash(), h)
+    return hashes
+
+
+def plan(cfg: SweepConfig, hashes: dict[tuple[int, str], str], done: set[str]) -> list[Job]:
+    jobs = []
+    for number in cfg.scenarios:
+        for name in cfg.controllers:
+            todo = [
+                s for s in cfg.seeds if run_key(number, name, s, hashes[(number, name)]) not in done
+            ]
+            for i in range(0, len(todo), cfg.workers):
+                jobs.append(Job(number, name, tuple(todo[i : i + cfg.workers])))
+    return jobs
+
+
+# -- running ---------------------------------------------------------------------------------
+
+
+def _records(
+    cfg: SweepConfig, job: Job, h: str, outputs: Sequence[RunOutput]
+) -> list[tuple[str, dict, pd.DataFrame | None]]:
+    records = []
+    for out in outputs:
+        s = out.summary
+        row: dict[str, Any] = {
+            "scenario": job.scenario,
+            "controller": job.controller,
+            "seed": out.seed,
+            "config_hash": h,
+            "network": cfg.network if cfg.net_file is None else "user",
+            "sumo_version": s.sumo_version,
+            "status": "failed" if s.failed else "ok",
+            "error": s.error if s.failed else "",
+        }
+        row.update(out.metrics)
+        if not s.failed:
+            row.update({f"trip_{k}": v for k, v in s.truth.items()})
+            row["end_time"] = s.end_time
+            row["retried"] = s.retried
+        ticks = None
+        if out.ticks:
+            ticks = pd.DataFrame(out.ticks)
+            ticks.insert(0, "seed", out.seed)
+            ticks.insert(0, "controller", job.controller)
+            ticks.insert(0, "scenario", job.scenario)
+        records.append((run_key(job.scenario, job.controller, out.seed, h), row, ticks))
+    return records
+
+
+def run_job(cfg: SweepConfig, job: Job, h: str, pool: SumoPool | None = None):
+    """Runs one job (in this process, or in a Ray task) and returns its records."""
+    jax.config.update("jax_enable_x64", True)
+    scenario = scenario_for(cfg, job.scenario)
+    controller = controller_for(cfg, job.controller)
+    params, _ = controller_params(cfg, job.controller, job.scenario)
+    own = pool is None
+    pool = pool or SumoPool(scenario, workers=cfg.workers)
+    try:
+        outputs = run_chunk(pool, controller, params, job.seeds, sensor_for(scenario))
+    finally:
+        if own:
+            pool.close()
+    return _records(cfg, job, h, outputs)
+
+
+def _progress(total: int):
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="run", dynamic_ncols=True, file=sys.stderr)
+
+
+def execute_local(cfg, jobs, hashes, store, bar) -> int:
+    failed = 0
+    pools: dict[int, SumoPool] = {}
+    try:
+        for job in jobs:
+            if job.scenario not in pools:
+                for p in pools.values():
+                    p.close()
+                pools = {job.scenario: SumoPool(scenario_for(cfg, job.scenario), cfg.workers)}
+            for key, row, ticks in run_job(
+                cfg, job, hashes[(job.scenario, job.controller)], pools[job.scenario]
+            ):
+                store.write(key, row, ticks)
+                failed += row["status"] != "ok"
+                bar.update(1)
+                bar.set_postfix(failed=failed)
+    finally:
+        for p in pools.values():
+            p.close()
+    return failed
+
+
+def execute_ray(cfg, jobs, hashes, store, bar) -> int:
+    import ray
+
+    if not ray.is_initialized():
+        ray.init(num_cpus=cfg.workers, include_dashboard=False, log_to_driver=False)
+    # One SUMO worker per task: Ray provides the parallelism, each task a lockstep batch of one.
+    task_cfg = cfg.replace(workers=1)
+    remote = ray.remote(num_cpus=1, max_retries=0)(run_job)
+    pending = {}
+    for job in jobs:
+        for seed in job.seeds:
+            one = Job(job.scenario, job.controller, (seed,))
+            ref = remote.remote(task_cfg, one, hashes[(job.scenario, job.controller)])
+            pending[ref] = one
+    failed = 0
+    while pending:
+        ready, _ = ray.wait(list(pending), num_returns=1)
+        for ref in ready:
+            pending.pop(ref)
+            for key, row, ticks in ray.get(ref):
+                store.write(key, row, ticks)
+                failed += row["status"] != "ok"
+                bar.update(1)
+                bar.set_postfix(failed=failed)
+    return failed
+
+
+def bare_sumo_estimate(cfg: SweepConfig, runs: int, sample: int = 2) -> float:
+    """Bare SUMO seconds for `runs` runs: `sample` bare runs per scenario, timed and scaled.
+
+    Same method as benchmarks.bridge_overhead: the static program, no measurement, in spawned
+    workers; the per-run time is the wall time of the sample batch times workers over its size.
+    """
+    per_run = []
+    for number in cfg.scenarios:
+        with SumoPool(scenario_for(cfg, number), workers=cfg.workers) as pool:
+            pool.bare_runs(list(cfg.seeds[:1]))  # warm start: files cached, workers up
+            seeds = list(cfg.seeds[:sample]) or [1]
+            t0 = time.perf_counter()
+            pool.bare_runs(seeds)
+            wall = time.perf_counter() - t0
+        per_run.append(wall * min(cfg.workers, len(seeds)) / len(seeds))
+    return float(np.mean(per_run)) * runs
+
+
+# -- command line ----------------------------------------------------------------------------
+
+
+def parse_args(argv: Sequence[str] | None) -> tuple[SweepConfig, argparse.Namespace]:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", default=str(DEFAULT_CONFIG), help="sweep TOML (configs/sweeps/)")
+    ap.add_argument("--scenarios", nargs="+", type=int)
+    ap.add_argument("--controllers", nargs="+")
+    ap.add_argument("--seeds", help="inclusive range A-B (or one seed)")
+    ap.add_argument("--workers", type=int)
+    ap.add_argument("--out", help="output folder (default results/<protocol>/)")
+    ap.add_argument("--executor", choices=("local", "ray"), default="local")
+    ap.add_argument("--net", help="user-provided .net.xml (with --routes)")
+    ap.add_argument("--routes", help="user-provided .rou.xml (with --net)")
+    ap.add_argument("--no-report", action="store_true", help="skip report.md and figures")
+    ap.add_argument("--no-timing", action="store_true", help="skip the bare-SUMO timing sample")
+    args = ap.parse_args(argv)
+    cfg = load_sweep(args.config)
+    changes: dict[str, Any] = {}
+    if args.scenarios is not None:
+        changes["scenarios"] = tuple(args.scenarios)
+    if args.controllers is not None:
+        changes["controllers"] = tuple(args.controllers)
+    if args.seeds is not None:
+        changes["seeds"] = parse_seeds(args.seeds, "--seeds")
+    if args.workers is not None:
+        if args.workers < 1:
+            raise SweepConfigError(f"--workers must be >= 1, got {args.workers}")
+        changes["workers"] = args.workers
+    if args.net is not None or args.routes is not None:
+        changes["net_file"], changes["route_file"] = args.net, args.routes
+    if any(s not in (1, 2, 3, 4) for s in changes.get("scenarios", ())):
+        raise SweepConfigError(f"--scenarios must be drawn from 1-4, got {args.scenarios}")
+    return cfg.replace(**changes), args
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        cfg, args = parse_args(argv)
+        hashes = validate(cfg)
+    except (SweepConfigError, ValueError, KeyError, FileNotFoundError) as err:
+        print(f"sweep: error: {err}", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else REPO_ROOT / "results" / cfg.name
+    store = RunStore(out)
+    done = store.done_keys()
+    jobs = plan(cfg, hashes, done)
+    keys = [
+        run_key(n, c, s, hashes[(n, c)])
+        for n in cfg.scenarios
+        for c in cfg.controllers
+        for s in cfg.seeds
+    ]
+    todo = sum(len(j.seeds) for j in jobs)
+    print(
+        f"sweep {cfg.name}: {len(keys)} runs ({len(keys) - todo} already done), "
+        f"{cfg.workers} workers, executor {args.executor}, out {out}",
+        file=sys.stderr,
+    )
+    t0 = time.perf_counter()
+    with _progress(todo) as bar:
+        execute = execute_ray if args.executor == "ray" else execute_local
+        failed = execute(cfg, jobs, hashes, store, bar)
+    wall = time.perf_counter() - t0
+    runs = store.load_runs(keys)
+    ticks = store.load_ticks([k for k in keys if (store.ticks_dir / f"{k}.parquet").is_file()])
+    runs.to_parquet(out / "runs.parquet")
+    ticks.to_parquet(out / "ticks.parquet")
+    timing: dict[str, Any] = {
+        "wall_s": wall,
+        "runs": todo,
+        "workers": cfg.workers,
+        "executor": args.executor,
+        "machine": f"{platform.machine()} {os.cpu_count()} cpus {platform.python_version()}",
+    }
+    if todo and not args.no_timing:
+        timing["bare_sumo_s"] = bare_sumo_estimate(cfg, todo)
+        timing["ratio"] = wall / (timing["bare_sumo_s"] / cfg.workers)
+    (out / "timing.json").write_text(json.dumps(timing, indent=1))
+    if not args.no_report:
+        from benchmarks.report import write_report
+
+        write_report(runs, ticks, out, cfg)
+    n_failed = int((runs["status"] != "ok").sum()) if len(runs) else 0
+    print(
+        f"sweep {cfg.name}: {len(runs)} runs, {n_failed} failed ({failed} this time), "
+        f"wall {wall:.1f} s; results in {out}",
+        file=sys.stderr,
+    )
+    if n_failed:
+        print(runs.loc[runs.status != "ok", ["scenario", "controller", "seed", "error"]])
+    return 1 if n_failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
