@@ -21,8 +21,7 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 
-import libsumo
-
+from sumo_bridge._libsumo import libsumo
 from sumo_bridge.scenario import Disturbances
 from sumo_bridge.types import LEAVE_LIGHT, RunSummary, TickRecord
 
