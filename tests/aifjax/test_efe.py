@@ -1,0 +1,265 @@
+"""Expected free energy: exhaustive enumeration and greedy rollout against numpy brute force."""
+
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import aifjax as ax
+from tests.aifjax.randmodels import (
+    np_categorical_mi,
+    np_gauss_kl,
+    np_pairwise,
+    np_pairwise_mi,
+    rand_stochastic,
+    random_categorical_model,
+    random_gaussian_model,
+)
+
+# ---------------------------------------------------------------- numpy brute force
+
+
+def np_one_step(raw, b, w, lam):
+    """PV, EV, G (A,) and predicted beliefs (A, F, S) by explicit loops."""
+    trans = raw["transitions"].astype(np.float64)
+    f_n, a_n = trans.shape[:2]
+    pv, ev, qs = np.zeros(a_n), np.zeros(a_n), []
+    for a in range(a_n):
+        q = np.stack([b[f] @ trans[f, a] for f in range(f_n)])
+        qs.append(q)
+        for f in range(f_n):
+            pv[a] += w[f] * np.sum(q[f] * raw["log_preference"][f])
+            if "matrix" in raw:
+                ev[a] += np_categorical_mi(q[f], raw["matrix"][f])
+            else:
+                dmat = np_pairwise(raw["means"][f], raw["covs"][f], np_gauss_kl)
+                ev[a] += np_pairwise_mi(q[f], dmat)
+    return pv, ev, -(pv + lam * ev), np.stack(qs)
+
+
+def np_exhaustive(raw, b, policies, w, gamma, lam):
+    out = np.zeros((len(policies), 3))
+    for p, pol in enumerate(policies):
+        bb = b.copy()
+        for t, a in enumerate(pol):
+            pv, ev, g, q = np_one_step(raw, bb, w, lam)
+            out[p] += gamma**t * np.array([pv[a], ev[a], g[a]])
+            bb = q[a]
+    return out
+
+
+def np_greedy(raw, b, w, first, horizon, gamma, lam, lagged):
+    total, comps, actions = 0.0, np.zeros(2), []
+    a, prev = first, first
+    for t in range(horizon):
+        pv, ev, g, q = np_one_step(raw, b, w, lam)
+        choice = int(np.argmin(g))
+        if t > 0:
+            a = prev if lagged else choice
+        actions.append(a)
+        total += gamma**t * g[a]
+        comps += gamma**t * np.array([pv[a], ev[a]])
+        b = q[a]
+        prev = choice
+    return total, comps, np.array(actions)
+
+
+CASES = [  # kind, F, S, A, K
+    ("gaussian", 1, 1, 1, 1),
+    ("gaussian", 2, 5, 3, 2),
+    ("gaussian", 1, 5, 2, 3),
+    ("categorical", 2, 1, 3, 2),
+    ("categorical", 2, 5, 2, 3),
+    ("categorical", 1, 2, 5, 1),
+]
+
+
+def _model(kind, f, s, a, dtype, seed):
+    rng = np.random.default_rng(seed)
+    if kind == "gaussian":
+        return random_gaussian_model(rng, f=f, s=s, o=2, a=a, dtype=dtype, zeros=True)
+    return random_categorical_model(rng, f=f, s=s, o=3, a=a, dtype=dtype, zeros=True)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("case", CASES)
+def test_exhaustive_efe__matches_brute_force(case, dtype):
+    kind, f, s, a, k = case
+    model, raw = _model(kind, f, s, a, dtype, seed=s * 31 + a)
+    rng = np.random.default_rng(1)
+    b = rand_stochastic(rng, (f, s), zeros=True)
+    w = rng.random(f)
+    pols = ax.enumerate_policies(a, k)
+    assert pols.shape == (a**k, k)
+    assert {tuple(p) for p in pols} == set(itertools.product(range(a), repeat=k))
+    got = jax.jit(lambda m, b, p, w: ax.exhaustive_efe(m, b, p, w, gamma=0.9, lam=0.5))(
+        model, jnp.asarray(b, dtype), pols, jnp.asarray(w, dtype)
+    )
+    assert got.g.shape == (a**k,) and got.g.dtype == dtype
+    want = np_exhaustive(raw, b, pols, w, 0.9, 0.5)
+    tol = 2e-4 if dtype == np.float32 else 1e-10
+    np.testing.assert_allclose(np.stack(got, axis=1), want, rtol=tol, atol=tol)
+
+
+@pytest.mark.parametrize("lagged", [False, True])
+@pytest.mark.parametrize("kind", ["gaussian", "categorical"])
+def test_greedy_efe__matches_numpy_loop(kind, lagged):
+    model, raw = _model(kind, 2, 5, 3, np.float64, seed=3)
+    rng = np.random.default_rng(2)
+    b = rand_stochastic(rng, (2, 5))
+    w = np.array([0.3, 0.7])
+    cfg = ax.RolloutConfig(horizon=25, gamma=0.95, lagged=lagged)
+    fn = jax.jit(lambda m, b, w: ax.greedy_efe(ax.model_score_fn(0.5), cfg, (m, w), b, None, 3))
+    got = fn(model, jnp.asarray(b), jnp.asarray(w))
+    assert got.g.shape == (3,) and got.actions.shape == (3, 25)
+    for first in range(3):
+        total, comps, actions = np_greedy(raw, b, w, first, 25, 0.95, 0.5, lagged)
+        np.testing.assert_array_equal(got.actions[first], actions)
+        np.testing.assert_allclose(got.g[first], total, rtol=1e-10)
+        np.testing.assert_allclose(got.components.pv[first], comps[0], rtol=1e-10)
+        np.testing.assert_allclose(got.components.ev[first], comps[1], rtol=1e-10)
+        np.testing.assert_allclose(got.components.g[first], total, rtol=1e-10)
+
+
+def test_greedy_efe__horizon_one_equals_depth_one():
+    model, _ = _model("categorical", 2, 5, 3, np.float64, seed=4)
+    b = model.initial
+    w = jnp.array([1.0, 2.0])
+    r = ax.greedy_efe(ax.model_score_fn(0.5), ax.RolloutConfig(horizon=1), (model, w), b, None, 3)
+    e = ax.exhaustive_efe(model, b, ax.enumerate_policies(3, 1), w, gamma=0.99, lam=0.5)
+    np.testing.assert_allclose(r.g, e.g, rtol=1e-12)
+
+
+def _scalar_score(params, pos, aux):
+    # A generic ScoreFn: the belief is a scalar position, aux counts the steps taken with
+    # action 1, and g penalises the distance from a target that moves with aux.
+    target = params + 0.5 * aux
+    nxt = jnp.stack([pos - 1.0, pos + 1.0])
+    return ax.OneStep(
+        g=(nxt - target) ** 2,
+        components={"d": nxt - target},
+        next_belief=nxt,
+        next_aux=jnp.stack([aux, aux + 1.0]),
+    )
+
+
+@pytest.mark.parametrize("lagged", [False, True])
+def test_greedy_rollout__threads_custom_aux_and_belief(lagged):
+    cfg = ax.RolloutConfig(horizon=12, gamma=0.9, lagged=lagged)
+    got = jax.jit(lambda p, b, x: ax.greedy_efe(_scalar_score, cfg, p, b, x, 2))(3.0, 0.0, 0.0)
+    for first in range(2):
+        pos, aux, g, d, acts, prev = 0.0, 0.0, 0.0, 0.0, [], first
+        for t in range(12):
+            target = 3.0 + 0.5 * aux
+            nxt = np.array([pos - 1.0, pos + 1.0])
+            gs = (nxt - target) ** 2
+            choice = int(np.argmin(gs))
+            a = first if t == 0 else (prev if lagged else choice)
+            acts.append(a)
+            g += 0.9**t * gs[a]
+            d += 0.9**t * (nxt[a] - target)
+            pos, aux, prev = nxt[a], aux + a, choice
+        np.testing.assert_array_equal(got.actions[first], acts)
+        np.testing.assert_allclose(got.g[first], g, rtol=1e-12)
+        np.testing.assert_allclose(got.components["d"][first], d, rtol=1e-12)
+
+
+def test_greedy_rollout__lagged_and_current_rules_differ():
+    runs = [
+        ax.greedy_rollout(_scalar_score, ax.RolloutConfig(horizon=12, lagged=lag), 3.0, 0.0, 0.0, 0)
+        for lag in (False, True)
+    ]
+    assert not np.array_equal(runs[0].actions, runs[1].actions)
+
+
+def test_rollout_config__rejects_bad_values():
+    with pytest.raises(ValueError, match="horizon"):
+        ax.RolloutConfig(horizon=0)
+    with pytest.raises(ValueError, match="gamma"):
+        ax.RolloutConfig(gamma=1.5)
+    with pytest.raises(ValueError, match="policies must have shape"):
+        m, _ = _model("categorical", 1, 2, 2, np.float64, 0)
+        ax.exhaustive_efe(m, m.initial, np.zeros(3, np.int32), jnp.ones(1), gamma=0.9, lam=0.5)
+
+
+# ---------------------------------------------------------------- jit, batching, retracing
+
+_MODEL, _RAW = _model("gaussian", 2, 5, 2, np.float64, seed=11)
+_POLS = ax.enumerate_policies(2, 3)
+
+
+def _efe(model, b):
+    return ax.exhaustive_efe(model, b, _POLS, jnp.ones(2), gamma=0.99, lam=0.5)
+
+
+_efe_jit = jax.jit(_efe)
+_belief = st.lists(st.floats(0.0, 1.0), min_size=10, max_size=10).filter(
+    lambda x: sum(x[:5]) > 1e-3 and sum(x[5:]) > 1e-3
+)
+
+
+@settings(max_examples=10, deadline=None)
+@given(_belief)
+def test_exhaustive_efe__unchanged_by_jit(x):
+    b = np.asarray(x).reshape(2, 5)
+    b = jnp.asarray(b / b.sum(axis=1, keepdims=True))
+    eager = _efe(_MODEL, b)
+    jitted = _efe_jit(_MODEL, b)
+    for e, j in zip(eager, jitted, strict=True):
+        np.testing.assert_allclose(e, j, rtol=1e-12, atol=1e-12)
+
+
+def test_efe__batched_call_equals_loop_and_shares_the_model():
+    rng = np.random.default_rng(0)
+    beliefs = jnp.asarray(rand_stochastic(rng, (7, 2, 5)))
+    cfg = ax.RolloutConfig(horizon=30)
+    score = ax.model_score_fn(0.5)
+
+    def one(m, b):
+        return ax.greedy_efe(score, cfg, (m, jnp.ones(2)), b, None, 2)
+
+    batched = jax.jit(jax.vmap(one, in_axes=(None, 0)))(_MODEL, beliefs)
+    assert batched.g.shape == (7, 2)
+    one_jit = jax.jit(one)
+    for i in range(7):
+        single = one_jit(_MODEL, beliefs[i])
+        np.testing.assert_allclose(batched.g[i], single.g, rtol=1e-12)
+        np.testing.assert_array_equal(batched.actions[i], single.actions)
+    # in_axes=None: the model's leaves enter the computation unbatched (no per-slot copy)
+    jaxpr = jax.make_jaxpr(jax.vmap(one, in_axes=(None, 0)))(_MODEL, beliefs)
+    model_vars = jaxpr.jaxpr.invars[: len(jax.tree.leaves(_MODEL))]
+    assert [v.aval.shape for v in model_vars] == [x.shape for x in jax.tree.leaves(_MODEL)]
+
+
+def test_efe__one_compilation_for_repeated_calls():
+    traces = []
+    cfg = ax.RolloutConfig(horizon=10)
+
+    def fn(m, b, w):
+        traces.append(1)
+        return ax.greedy_efe(ax.model_score_fn(0.5), cfg, (m, w), b, None, 2)
+
+    jf = jax.jit(fn)
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        b = jnp.asarray(rand_stochastic(rng, (2, 5)))
+        jax.block_until_ready(jf(_MODEL, b, jnp.asarray(rng.random(2))))
+    assert len(traces) == 1
+    assert jf._cache_size() == 1
+
+
+def test_greedy_efe__float32_stays_float32():
+    m32, _ = _model("gaussian", 2, 5, 2, np.float32, seed=11)
+    r = ax.greedy_efe(
+        ax.model_score_fn(0.5),
+        ax.RolloutConfig(horizon=5),
+        (m32, jnp.ones(2, jnp.float32)),
+        m32.initial,
+        None,
+        2,
+    )
+    assert r.g.dtype == jnp.float32 and r.components.pv.dtype == jnp.float32
