@@ -348,6 +348,7 @@ class SumoPool:
                     if i in conns_ready or slot.conn.poll():
                         out[i] = slot.conn.recv()
                     else:
+                        slot.proc.join(1.0)
                         out[i] = ("crash", slot.proc.exitcode)
                 except (EOFError, OSError):
                     slot.proc.join(1.0)
@@ -358,11 +359,12 @@ class SumoPool:
     def _describe(self, i: int, kind: str, payload: Any) -> BridgeError:
         row = self._rows[i]
         n = len(row.records)
-        what = {
-            "crash": f"worker process died (exit code {payload})",
-            "hang": f"worker did not answer within {payload:.1f} s (hung)",
-            "error": f"worker raised:\n{payload}",
-        }[kind]
+        if kind == "crash":
+            what = f"worker process died (exit code {payload})"
+        elif kind == "hang":
+            what = f"worker did not answer within {float(payload):.1f} s (hung)"
+        else:
+            what = f"worker raised:\n{payload}"
         message = (
             f"scenario {row.cfg.scenario!r} seed {row.cfg.seed} (attempt {row.attempt}, after "
             f"{n} ticks): {what}"

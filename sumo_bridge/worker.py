@@ -397,8 +397,13 @@ def worker_main(conn: Connection) -> None:
                 sim = Simulation(msg[1])
                 recs = [sim.start()]
                 for phase in msg[2]:
+                    if recs[-1] is None:
+                        break
                     recs.append(sim.tick(phase))
-                reply = ("recs", recs)
+                summary = None
+                if recs[-1] is None:
+                    summary, sim = sim.close(), None
+                reply = ("recs", (recs, summary))
             elif op == "bare":
                 sim = Simulation(msg[1])
                 sim.start(advance=False)
