@@ -150,8 +150,8 @@ def plan(cfg: SweepConfig, hashes: dict[tuple[int, str], str], done: set[str]) -
             todo = [
                 s for s in cfg.seeds if run_key(number, name, s, hashes[(number, name)]) not in done
             ]
-            for i in range(0, len(todo), cfg.workers):
-                jobs.append(Job(number, name, tuple(todo[i : i + cfg.workers])))
+            for i in range(0, len(todo), cfg.chunk):
+                jobs.append(Job(number, name, tuple(todo[i : i + cfg.chunk])))
     return jobs
 
 
@@ -189,20 +189,22 @@ def _records(
     return records
 
 
-def run_job(cfg: SweepConfig, job: Job, h: str, pool: SumoPool | None = None):
-    """Runs one job (in this process, or in a Ray task) and returns its records."""
+def iter_job(cfg: SweepConfig, job: Job, h: str, pool: SumoPool):
+    """Runs one job's seeds through `pool`, a lockstep batch of pool.workers at a time, and
+    yields each batch's records as soon as it is finished."""
     jax.config.update("jax_enable_x64", True)
-    scenario = scenario_for(cfg, job.scenario)
     controller = controller_for(cfg, job.controller)
     params, _ = controller_params(cfg, job.controller, job.scenario)
-    own = pool is None
-    pool = pool or SumoPool(scenario, workers=cfg.workers)
-    try:
-        outputs = run_chunk(pool, controller, params, job.seeds, sensor_for(scenario))
-    finally:
-        if own:
-            pool.close()
-    return _records(cfg, job, h, outputs)
+    sensor = sensor_for(pool.scenario)
+    for i in range(0, len(job.seeds), pool.workers):
+        seeds = job.seeds[i : i + pool.workers]
+        yield _records(cfg, job, h, run_chunk(pool, controller, params, seeds, sensor))
+
+
+def run_job(cfg: SweepConfig, job: Job, h: str) -> list:
+    """One job in a fresh pool of cfg.workers workers (a Ray task); returns all its records."""
+    with SumoPool(scenario_for(cfg, job.scenario), workers=cfg.workers) as pool:
+        return [rec for batch in iter_job(cfg, job, h, pool) for rec in batch]
 
 
 def _progress(total: int):
@@ -220,13 +222,14 @@ def execute_local(cfg, jobs, hashes, store, bar) -> int:
                 for p in pools.values():
                     p.close()
                 pools = {job.scenario: SumoPool(scenario_for(cfg, job.scenario), cfg.workers)}
-            for key, row, ticks in run_job(
+            for records in iter_job(
                 cfg, job, hashes[(job.scenario, job.controller)], pools[job.scenario]
             ):
-                store.write(key, row, ticks)
-                failed += row["status"] != "ok"
-                bar.update(1)
-                bar.set_postfix(failed=failed)
+                for key, row, ticks in records:
+                    store.write(key, row, ticks)
+                    failed += row["status"] != "ok"
+                    bar.update(1)
+                    bar.set_postfix(failed=failed)
     finally:
         for p in pools.values():
             p.close()
@@ -236,17 +239,24 @@ def execute_local(cfg, jobs, hashes, store, bar) -> int:
 def execute_ray(cfg, jobs, hashes, store, bar) -> int:
     import ray
 
-    if not ray.is_initialized():
+    own = not ray.is_initialized()  # else: a cluster the caller connected to (ray.init(address))
+    if own:
         ray.init(num_cpus=cfg.workers, include_dashboard=False, log_to_driver=False)
-    # One SUMO worker per task: Ray provides the parallelism, each task a lockstep batch of one.
+    try:
+        return _ray_loop(ray, cfg, jobs, hashes, store, bar)
+    finally:
+        if own:
+            ray.shutdown()
+
+
+def _ray_loop(ray, cfg, jobs, hashes, store, bar) -> int:
+    # A task is a chunk of seeds run by the same lockstep driver in a pool of one SUMO worker;
+    # Ray provides the parallelism across tasks (and machines).
     task_cfg = cfg.replace(workers=1)
     remote = ray.remote(num_cpus=1, max_retries=0)(run_job)
-    pending = {}
-    for job in jobs:
-        for seed in job.seeds:
-            one = Job(job.scenario, job.controller, (seed,))
-            ref = remote.remote(task_cfg, one, hashes[(job.scenario, job.controller)])
-            pending[ref] = one
+    pending = {
+        remote.remote(task_cfg, job, hashes[(job.scenario, job.controller)]): job for job in jobs
+    }
     failed = 0
     while pending:
         ready, _ = ray.wait(list(pending), num_returns=1)

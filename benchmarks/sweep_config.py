@@ -31,7 +31,7 @@ class SweepConfig:
     controllers: tuple[str, ...]
     seeds: tuple[int, ...]
     workers: int
-    batch: int  # simulations per lockstep batch
+    chunk: int  # seeds per job (a Ray task; locally, results are written per lockstep batch)
     model: str  # AIF model TOML
     dqn_checkpoints: str  # folder with one checkpoint per scenario
     net_file: str | None = None  # user-provided network (--net), with routes
@@ -101,7 +101,7 @@ def parse_sweep(table: dict, source: str = "<sweep>") -> SweepConfig:
     controllers = tuple(_require(table, "controllers", list, source))
     if not controllers or not all(isinstance(c, str) for c in controllers):
         raise SweepConfigError(f"{source}: controllers must be a non-empty list of names")
-    for key in ("workers", "batch"):
+    for key in ("workers", "chunk"):
         if _require(table, key, int, source) < 1:
             raise SweepConfigError(f"{source}: {key} must be >= 1, got {table[key]}")
     return SweepConfig(
@@ -111,7 +111,7 @@ def parse_sweep(table: dict, source: str = "<sweep>") -> SweepConfig:
         controllers=controllers,
         seeds=parse_seeds(_require(table, "seeds", (str, int, list), source), f"{source}: seeds"),
         workers=table["workers"],
-        batch=table["batch"],
+        chunk=table["chunk"],
         model=_require(table, "model", str, source),
         dqn_checkpoints=_require(table, "dqn_checkpoints", str, source),
         net_file=table.get("net_file"),
