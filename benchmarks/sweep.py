@@ -12,6 +12,8 @@ are written (benchmarks.report). All configuration is validated before any simul
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import functools
 import json
 import os
 import platform
@@ -103,7 +105,9 @@ def controller_params(cfg: SweepConfig, name: str, number: int) -> tuple[Any, st
     raise SweepConfigError(f"controller {name!r} has no parameter recipe in the sweep")
 
 
+@functools.cache
 def controller_for(cfg: SweepConfig, name: str) -> Controller:
+    """One Controller object per (sweep, name): the driver's jitted step is cached on it."""
     if name in ("aif_reference", "aif"):
         spec = load_model(resolve_path(cfg.model))
         settings = spec.reference if name == "aif_reference" else spec.paper
@@ -112,9 +116,8 @@ def controller_for(cfg: SweepConfig, name: str) -> Controller:
 
 
 def _mode_options(name: str, settings: Any) -> dict[str, Any]:
-    if name == "aif_reference":
-        return {"horizon": settings.horizon}
-    return {"settings": settings}
+    """The model file's [modes.<name>] table as the controller's keyword options."""
+    return dataclasses.asdict(settings)
 
 
 def sensor_for(scenario: Scenario) -> SensorConfig:
