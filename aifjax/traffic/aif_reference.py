@@ -161,6 +161,12 @@ def make_aif_reference(horizon: int = 500) -> Controller:
     ) -> tuple[ReferenceState, Array, AIFTrace]:
         del key  # deterministic
         _check_obs("aif_reference", obs)
+        dtype = jnp.asarray(params.means).dtype
+        if dtype != jnp.float64:
+            raise ValueError(
+                "aif_reference needs float64 (its 1e-300 guards underflow in float32): "
+                f"params.means has dtype {dtype}; enable jax_enable_x64 before building the model"
+            )
         r = posterior(params, state.prior, obs)
         weights = jnp.asarray(obs.count).astype(r.dtype)
         actions = jnp.arange(2, dtype=jnp.int32)

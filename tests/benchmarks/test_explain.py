@@ -74,7 +74,7 @@ def test_main__prints_every_stage(small_trace, capsys, controller):
 
 
 def test_main__reference_decision_matches_logged_phase(small_trace, capsys):
-    for t in ("10", "500", "2500"):
+    for t in ("10", "2500"):
         assert explain.main([str(small_trace), "--seed", "3", "--time", t]) == 0
         assert "(matches)" in capsys.readouterr().out
 

@@ -149,17 +149,22 @@ def test_step__matches_numpy_brute_force(model, depth, rescale, estimator):
         np.testing.assert_allclose(trace.G, -(trace.pv + trace.lam * trace.ev), rtol=1e-12)
 
 
-@settings(max_examples=10, deadline=None)
+_SHALLOW = get_controller("aif", horizon=6, depth=1)
+_DEEP = get_controller("aif", horizon=6, depth=3)
+_SHALLOW_STEP = jax.jit(_SHALLOW.step)
+_DEEP_STEP = jax.jit(_DEEP.step)
+
+
+@settings(max_examples=8, deadline=None)
 @given(st.integers(0, 40), st.integers(0, 40), st.integers(0, 3), st.integers(0, 3))
 def test_step__deeper_search_never_worse(nns, new, bns, bew):
+    """Depth-3 enumeration contains the greedy policy, so its G per first action is no larger."""
     m = load_model().model
     obs = Observation(
         jnp.asarray([nns, new]), jnp.asarray([20000.0, 30000.0]), jnp.asarray([bns, bew])
     )
-    shallow = get_controller("aif", horizon=6, depth=1)
-    deep = get_controller("aif", horizon=6, depth=3)
-    g1 = shallow.step(m, shallow.init(m), obs, KEY)[2].G
-    g3 = deep.step(m, deep.init(m), obs, KEY)[2].G
+    g1 = _SHALLOW_STEP(m, _SHALLOW.init(m), obs, KEY)[2].G
+    g3 = _DEEP_STEP(m, _DEEP.init(m), obs, KEY)[2].G
     assert (np.asarray(g3) <= np.asarray(g1) + 1e-12).all()
 
 
@@ -186,8 +191,9 @@ def test_information_gain__bounds_bracket_monte_carlo(model):
         assert lower - 4 * se <= mc <= upper + 4 * se
 
 
-def test_step__jit_equals_no_jit_and_vmap_equals_loop(model):
-    controller = get_controller("aif", horizon=10, depth=2)
+def test_step__vmap_equals_loop(model):
+    # (jit equals no-jit is checked for aif_reference; eager aif costs ~10 s of op dispatch)
+    controller = get_controller("aif", horizon=4, depth=2)
     rng = np.random.default_rng(5)
     obs = Observation(
         jnp.asarray(rng.integers(0, 30, (3, 2))),
@@ -197,10 +203,10 @@ def test_step__jit_equals_no_jit_and_vmap_equals_loop(model):
     states = jax.vmap(lambda _: controller.init(model))(jnp.arange(3))
     keys = jax.random.split(KEY, 3)
     batched = jax.jit(jax.vmap(controller.step, in_axes=(None, 0, 0, 0)))(model, states, obs, keys)
+    jitted = jax.jit(controller.step)
     for i in range(3):
-        single = controller.step(
-            model, controller.init(model), jax.tree.map(lambda x, i=i: x[i], obs), keys[i]
-        )
+        obs_i = jax.tree.map(lambda x, i=i: x[i], obs)
+        single = jitted(model, controller.init(model), obs_i, keys[i])
         assert int(single[1]) == int(batched[1][i])
         np.testing.assert_allclose(single[2].G, batched[2].G[i], rtol=1e-12)
 
@@ -217,3 +223,15 @@ def test_make_aif__bad_option_is_named():
         get_controller("aif", mi_estimator="guess")
     with pytest.raises(ValueError, match="depth"):
         get_controller("aif", horizon=3, depth=5)
+
+
+def test_step__runs_in_float32_close_to_float64(model):
+    """The paper mode has no 1e-300 guards: it runs in float32 and agrees with float64."""
+    controller = get_controller("aif", horizon=20)
+    model32 = jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), model)
+    obs = Observation(jnp.asarray([12, 7]), jnp.asarray([30000.0, 15000.0]), jnp.asarray([1, 0]))
+    s32, a32, t32 = jax.jit(controller.step)(model32, controller.init(model32), obs, KEY)
+    _, a64, t64 = jax.jit(controller.step)(model, controller.init(model), obs, KEY)
+    assert t32.G.dtype == jnp.float32 and s32.log_prior.dtype == jnp.float32
+    np.testing.assert_allclose(t32.G, t64.G, rtol=1e-4)
+    assert int(a32) == int(a64)

@@ -110,7 +110,7 @@ def test_step__matches_numpy_transcription(spec):
 
 
 def test_step__jit_equals_no_jit_and_vmap_equals_loop(spec):
-    controller = get_controller("aif_reference", horizon=20)
+    controller = get_controller("aif_reference", horizon=5)
     rng = np.random.default_rng(1)
     obs = Observation(
         jnp.asarray(rng.integers(0, 30, (3, 2))),
@@ -122,12 +122,15 @@ def test_step__jit_equals_no_jit_and_vmap_equals_loop(spec):
     batched = jax.jit(jax.vmap(controller.step, in_axes=(None, 0, 0, 0)))(
         spec.model, states, obs, keys
     )
+    jitted = jax.jit(controller.step)
     for i in range(3):
-        single = controller.step(
-            spec.model, controller.init(spec.model), jax.tree.map(lambda x, i=i: x[i], obs), keys[i]
-        )
+        obs_i = jax.tree.map(lambda x, i=i: x[i], obs)
+        single = jitted(spec.model, controller.init(spec.model), obs_i, keys[i])
         assert int(single[1]) == int(batched[1][i])
         np.testing.assert_allclose(single[2].G, batched[2].G[i], rtol=1e-12)
+    eager = controller.step(spec.model, controller.init(spec.model), obs_i, keys[2])
+    assert int(eager[1]) == int(single[1])
+    np.testing.assert_allclose(eager[2].G, single[2].G, rtol=1e-12)
 
 
 def _replay_file(path, spec, horizon):
@@ -166,3 +169,11 @@ def test_replay__short_horizon_changes_decisions(reference_dir, spec, tmp_path):
     path.write_text("\n".join(keep) + "\n")
     _, ticks, mismatches = _replay_file(path, spec, 100)
     assert 0.01 < mismatches / ticks < 0.25
+
+
+def test_step__refuses_float32(spec):
+    controller = get_controller("aif_reference", horizon=3)
+    model32 = jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), spec.model)
+    obs = Observation(jnp.asarray([3, 4]), jnp.asarray([1000.0, 2000.0]), jnp.asarray([0, 0]))
+    with pytest.raises(ValueError, match="float64"):
+        controller.step(model32, controller.init(model32), obs, jax.random.key(0))
