@@ -12,7 +12,9 @@ from typing import Any
 
 import numpy as np
 
+from aifjax.traffic.controller import Controller, get_controller
 from aifjax.traffic.model import ModelSpec, model_from_dict
+from aifjax.traffic.rule_based import RuleBasedParams
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 PAPER_MODEL = REPO_ROOT / "configs" / "models" / "paper.toml"
@@ -56,6 +58,29 @@ def load_model(path: str | Path = PAPER_MODEL) -> ModelSpec:
         return model_from_dict(data)
     except (KeyError, ValueError) as err:
         raise type(err)(f"{path}: {err.args[0] if err.args else err}") from err
+
+
+def controller_and_params(
+    name: str, model_path: str | Path = PAPER_MODEL
+) -> tuple[Controller, Any]:
+    """The controller ``name`` built with its mode's settings from the model file, and its params.
+
+    AIF controllers take the file's `TrafficModel`; the rule-based ones `RuleBasedParams()`. The
+    DQN's params are a trained checkpoint, not a model file, so it is refused here.
+    """
+    if name in ("rule_based", "rule_based_fixed"):
+        return get_controller(name), RuleBasedParams()
+    if name not in ("aif_reference", "aif"):
+        raise ValueError(
+            f"controller {name!r} has no params in a model file (use rule_based, "
+            "rule_based_fixed, aif_reference or aif)"
+        )
+    spec = load_model(model_path)
+    if name == "aif_reference":
+        return get_controller(name, horizon=spec.reference.horizon), spec.model
+    p = spec.paper
+    options = dict(horizon=p.horizon, depth=p.depth, rescale=p.rescale, mi_estimator=p.mi_estimator)
+    return get_controller(name, **options), spec.model
 
 
 def _toml_value(value: Any, indent: str) -> str:

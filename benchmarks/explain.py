@@ -21,8 +21,13 @@ import numpy as np
 
 from aifjax.traffic.replay import replay
 from aifjax.traffic.types import Observation
-from benchmarks.common import PAPER_MODEL, PHASE_OF_ACTION, load_model, read_traces
-from benchmarks.replay_traces import controller_and_params
+from benchmarks.common import (
+    PAPER_MODEL,
+    PHASE_OF_ACTION,
+    controller_and_params,
+    load_model,
+    read_traces,
+)
 
 ACTION_NAMES = ("NS green", "EW green")
 DIRECTIONS = ("NS", "EW")

@@ -19,27 +19,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from aifjax.traffic.controller import get_controller
 from aifjax.traffic.replay import replay
-from aifjax.traffic.rule_based import RuleBasedParams
 from aifjax.traffic.types import Observation
-from benchmarks.common import PAPER_MODEL, PHASE_OF_ACTION, load_model, read_traces, stack_runs
-
-
-def controller_and_params(name: str, model_path: str | Path):
-    """The controller named ``name`` with its params and the settings of its mode from the file."""
-    spec = load_model(model_path)
-    if name == "aif_reference":
-        return get_controller(name, horizon=spec.reference.horizon), spec.model
-    if name == "aif":
-        p = spec.paper
-        options = dict(
-            horizon=p.horizon, depth=p.depth, rescale=p.rescale, mi_estimator=p.mi_estimator
-        )
-        return get_controller(name, **options), spec.model
-    if name in ("rule_based", "rule_based_fixed"):
-        return get_controller(name), RuleBasedParams()
-    raise SystemExit(f"error: --controller {name!r} cannot replay a trace file")
+from benchmarks.common import (
+    PAPER_MODEL,
+    PHASE_OF_ACTION,
+    controller_and_params,
+    read_traces,
+    stack_runs,
+)
 
 
 def replay_file(path: str | Path, controller, params):
