@@ -3,11 +3,15 @@
     python -m benchmarks.bridge_overhead [--seeds 8] [--workers 2] [--repeats 3] [--json PATH]
 
 Both halves run the paper scenario's seeds in the same W spawned worker processes. Bare: each run
-steps to the end with the static program and no outputs. Bridge: `run_batch` in lockstep chunks of
-W with the full measurement (SPEC 4), tripinfo/statistics/emission outputs and the trip-level
-summary, and a controller that always answers -1 (leave SUMO's program running), so the traffic is
-the same in both (checked: equal end times). Each half is timed `--repeats` times, alternating;
-the figure is the ratio of the medians. Last line: `overhead: R`.
+steps to the end with the static program, no measurement, the same SUMO outputs as the bridge
+(tripinfo with the emissions device, statistics), each seed handed to whichever worker is free.
+Bridge: `run_batch` in lockstep chunks of W with the full per-tick measurement (SPEC 4) and the
+trip-level summary, and a controller that always answers -1 (leave SUMO's program running), so the
+traffic is the same in both (checked: equal end times). A third half, bare SUMO with no outputs at
+all, shows what the trip-level truth costs. The halves alternate `--repeats` times; the figure is
+the ratio of the fastest repeats (interference from other processes only adds time); medians and
+CPU times (parent + workers, from /proc, robust to a loaded machine) are printed and in the JSON.
+Last line: `overhead: R`.
 """
 
 from __future__ import annotations
@@ -32,6 +36,35 @@ def _leave_light(chunk):
     return policy
 
 
+def _cpu_s(pids) -> float:
+    """CPU time (user + system) of this process and the given worker processes, s."""
+    tick = os.sysconf("SC_CLK_TCK")
+    total = time.process_time()
+    for pid in pids:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        total += (int(fields[11]) + int(fields[12])) / tick
+    return total
+
+
+class _Timer:
+    """Wall and CPU time of one half (the pool's workers must not change while it runs)."""
+
+    def __init__(self, pool: SumoPool):
+        self.pool = pool
+
+    def __enter__(self) -> _Timer:
+        self.pids = self.pool.worker_pids()
+        self.wall, self.cpu = time.perf_counter(), _cpu_s(self.pids)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.wall = time.perf_counter() - self.wall
+        self.cpu = _cpu_s(self.pids) - self.cpu
+        if self.pool.worker_pids() != self.pids:
+            raise RuntimeError("a worker was replaced during the benchmark; timings are void")
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="paper")
@@ -45,37 +78,45 @@ def main(argv: list[str] | None = None) -> dict:
     args = ap.parse_args(argv)
     scenario = load_scenario(args.scenario)
     seeds = list(range(1, args.seeds + 1))
-    bare_times, plain_times, bridge_times = [], [], []
+    wall: dict[str, list[float]] = {"bare": [], "bridge": [], "plain": []}
+    cpu: dict[str, list[float]] = {"bare": [], "bridge": [], "plain": []}
     with SumoPool(
         scenario, workers=args.workers, timeout_s=120, measure_mode=args.measure_mode
     ) as pool:
         pool.bare_runs(seeds[: args.workers])  # warm-up: workers imported libsumo, files cached
         for _ in range(args.repeats):
-            t0 = time.perf_counter()
-            bare = pool.bare_runs(seeds)
-            bare_times.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            results = run_batch(scenario, seeds, _leave_light, pool=pool, initial_phase=None)
-            bridge_times.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            pool.bare_runs(seeds, trip_outputs=False)
-            plain_times.append(time.perf_counter() - t0)
+            with _Timer(pool) as t:
+                bare = pool.bare_runs(seeds)
+            wall["bare"].append(t.wall)
+            cpu["bare"].append(t.cpu)
+            with _Timer(pool) as t:
+                results = run_batch(scenario, seeds, _leave_light, pool=pool, initial_phase=None)
+            wall["bridge"].append(t.wall)
+            cpu["bridge"].append(t.cpu)
+            with _Timer(pool) as t:
+                pool.bare_runs(seeds, trip_outputs=False)
+            wall["plain"].append(t.wall)
+            cpu["plain"].append(t.cpu)
     ends_bare = [end for _, end in bare]
     ends_bridge = [r.summary.end_time for r in results]
     if ends_bare != ends_bridge:
         raise SystemExit(f"traffic differs: bare end times {ends_bare} vs bridge {ends_bridge}")
     ticks = sum(r.summary.n_ticks for r in results)
-    bare_s, bridge_s = statistics.median(bare_times), statistics.median(bridge_times)
-    plain_s = statistics.median(plain_times)
+    best = {k: min(v) for k, v in wall.items()}
+    med = {k: statistics.median(v) for k, v in wall.items()}
+    best_cpu = {k: min(v) for k, v in cpu.items()}
     out = {
-        "bare_s": bare_s,
-        "bridge_s": bridge_s,
-        "ratio": bridge_s / bare_s,
-        "bare_plain_s": plain_s,
-        "ratio_vs_plain": bridge_s / plain_s,
-        "bare_runs_s": bare_times,
-        "bridge_runs_s": bridge_times,
-        "bare_plain_runs_s": plain_times,
+        "bare_s": best["bare"],
+        "bridge_s": best["bridge"],
+        "ratio": best["bridge"] / best["bare"],
+        "estimator": f"fastest of {args.repeats} alternating repeats",
+        "ratio_median": med["bridge"] / med["bare"],
+        "bare_plain_s": best["plain"],
+        "ratio_vs_plain": best["bridge"] / best["plain"],
+        "cpu_ratio": best_cpu["bridge"] / best_cpu["bare"],
+        "cpu_ratio_vs_plain": best_cpu["bridge"] / best_cpu["plain"],
+        "wall_s": wall,
+        "cpu_s": cpu,
         "measure_mode": args.measure_mode,
         "seeds": args.seeds,
         "workers": args.workers,
@@ -83,17 +124,22 @@ def main(argv: list[str] | None = None) -> dict:
         "ticks": ticks,
         "sumo_version": sumo_version(),
         "machine": f"{platform.machine()} {os.cpu_count()} cpus, {platform.platform()}",
+        "load_average_1min": os.getloadavg()[0],
         "python": sys.version.split()[0],
     }
     print(
         f"bridge_overhead: scenario {out['scenario']}, N = {args.seeds} seeds, W = {args.workers} "
-        f"workers, {args.repeats} repeats (median), SUMO {out['sumo_version']}, {out['machine']}"
+        f"workers, {args.measure_mode} measurement, fastest of {args.repeats} repeats, "
+        f"SUMO {out['sumo_version']}, {out['machine']}, load {out['load_average_1min']:.2f}"
     )
-    print(f"bare SUMO, same SUMO outputs (tripinfo, emissions, statistics): {bare_s:.3f} s")
+    print(f"bare SUMO, same outputs (tripinfo+emissions, statistics): {best['bare']:.3f} s")
+    print(f"bare SUMO, no outputs: {best['plain']:.3f} s")
+    print(f"bridge (pool, full measurement, {ticks} ticks): {best['bridge']:.3f} s")
     print(
-        f"bare SUMO, no outputs at all: {plain_s:.3f} s (bridge / this = {bridge_s / plain_s:.3f})"
+        f"ratios: bridge/bare median {out['ratio_median']:.3f}, bridge/no-outputs "
+        f"{out['ratio_vs_plain']:.3f}; CPU time bridge/bare {out['cpu_ratio']:.3f}, "
+        f"bridge/no-outputs {out['cpu_ratio_vs_plain']:.3f}"
     )
-    print(f"bridge (pool, full measurement, {ticks} ticks): {bridge_s:.3f} s")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(out, f, indent=2)

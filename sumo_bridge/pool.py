@@ -318,42 +318,25 @@ class SumoPool:
         return TickBatch(*(a.copy() for a in batch))
 
     def _gather(self, rows: list[int], timeouts: dict[int, float]) -> dict[int, tuple[str, Any]]:
-        """Wait for one reply per row; a dead or silent worker yields a crash/hang marker."""
+        """Wait for one reply per row; a dead or silent worker yields a crash/hang marker.
+
+        All replies are needed, so the pipes are polled one after another against a common
+        deadline (cheaper per tick than a selector); a dead worker's pipe reads as EOF.
+        """
         out: dict[int, tuple[str, Any]] = {}
         start = time.monotonic()
-        waiting = set(rows)
-        while waiting:
-            by_obj: dict[Any, tuple[int, str]] = {}
-            for i in waiting:
-                slot = self._slots[i]
-                assert slot is not None
-                by_obj[slot.conn] = (i, "conn")
-                by_obj[slot.proc.sentinel] = (i, "dead")
-            now = time.monotonic() - start
-            left = min(timeouts[i] for i in waiting) - now
-            ready = wait(list(by_obj), timeout=max(left, 0.0)) if left > 0 else []
-            if not ready:
-                for i in [i for i in waiting if timeouts[i] <= time.monotonic() - start]:
+        for i in rows:
+            slot = self._slots[i]
+            assert slot is not None
+            left = timeouts[i] - (time.monotonic() - start)
+            try:
+                if not slot.conn.poll(max(left, 0.0)):
                     out[i] = ("hang", timeouts[i])
-                    waiting.discard(i)
-                continue
-            conns_ready = {by_obj[o][0] for o in ready if by_obj[o][1] == "conn"}
-            dead = {by_obj[o][0] for o in ready if by_obj[o][1] == "dead"}
-            for i in conns_ready | dead:
-                if i not in waiting:
                     continue
-                slot = self._slots[i]
-                assert slot is not None
-                try:
-                    if i in conns_ready or slot.conn.poll():
-                        out[i] = slot.conn.recv()
-                    else:
-                        slot.proc.join(1.0)
-                        out[i] = ("crash", slot.proc.exitcode)
-                except (EOFError, OSError):
-                    slot.proc.join(1.0)
-                    out[i] = ("crash", slot.proc.exitcode)
-                waiting.discard(i)
+                out[i] = slot.conn.recv()
+            except (EOFError, OSError):
+                slot.proc.join(1.0)
+                out[i] = ("crash", slot.proc.exitcode)
         return out
 
     def _describe(self, i: int, kind: str, payload: Any) -> BridgeError:
