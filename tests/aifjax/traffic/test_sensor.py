@@ -1,6 +1,7 @@
 """SPEC 3 sensor channel against closed forms."""
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -30,9 +31,15 @@ def _measurement(count, heavy, bus=(0, 0), weather=False):
     )
 
 
+@functools.cache
+def _sampler(cfg):
+    # one compilation per config, shared by the tests that use it
+    return jax.jit(jax.vmap(lambda k, m: observe(k, m, cfg), in_axes=(0, None)))
+
+
 def _draw(m, cfg, n=DRAWS, seed=0):
     keys = jax.random.split(jax.random.key(seed), n)
-    return np.asarray(jax.jit(jax.vmap(lambda k: observe(k, m, cfg)))(keys).count)
+    return np.asarray(_sampler(cfg)(keys, m).count)
 
 
 def _p(n, weather):
