@@ -18,8 +18,10 @@ manager, and at interpreter exit) shuts every worker down; workers also die with
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing as mp
+import sys
 import time
 import weakref
 from collections.abc import Callable, Sequence
@@ -34,6 +36,7 @@ from sumo_bridge.scenario import Scenario
 from sumo_bridge.types import (
     LEAVE_LIGHT,
     BridgeError,
+    RunConfig,
     RunFailure,
     RunSummary,
     TickBatch,
@@ -41,7 +44,6 @@ from sumo_bridge.types import (
     empty_batch,
     write_record,
 )
-from sumo_bridge.worker import RunConfig, worker_main
 
 log = logging.getLogger("sumo_bridge")
 _CTX = mp.get_context("spawn")
@@ -59,13 +61,41 @@ def action_phases(scenario: Scenario, actions: np.ndarray, set_mask: np.ndarray 
     return phases.astype(np.int32)
 
 
+def _worker_entry(conn: Connection) -> None:
+    """Spawned worker's entry: libsumo is imported here, in the worker, never in the driver."""
+    from sumo_bridge.worker import worker_main
+
+    worker_main(conn)
+
+
+@contextlib.contextmanager
+def _without_main_module():
+    """Keep spawn from re-importing the driver's __main__ in the worker (it may import JAX).
+
+    multiprocessing's spawn re-runs the parent's main module (as __mp_main__) in each child when
+    it has a __spec__ or __file__; the worker needs nothing from it, so both are hidden while the
+    child's start-up data is computed.
+    """
+    main = sys.modules.get("__main__")
+    saved = {k: main.__dict__[k] for k in ("__spec__", "__file__") if main and k in main.__dict__}
+    try:
+        if main is not None:
+            main.__dict__.pop("__file__", None)
+            main.__spec__ = None
+        yield
+    finally:
+        if main is not None:
+            main.__dict__.update(saved)
+
+
 class _Slot:
     """One worker process and its pipe."""
 
     def __init__(self) -> None:
         parent, child = _CTX.Pipe(duplex=True)
-        self.proc = _CTX.Process(target=worker_main, args=(child,), daemon=True)
-        self.proc.start()
+        self.proc = _CTX.Process(target=_worker_entry, args=(child,), daemon=True)
+        with _without_main_module():
+            self.proc.start()
         child.close()
         self.conn: Connection = parent
 
@@ -162,6 +192,20 @@ class SumoPool:
     @property
     def workers(self) -> int:
         return len(self._slots)
+
+    def probe_workers(self) -> list[dict[str, Any]]:
+        """Diagnostics from each idle worker: its pid and the modules it has imported."""
+        out = []
+        for slot in self._slots:
+            assert slot is not None
+            slot.conn.send(("probe",))
+            if not slot.conn.poll(self.timeout_s):
+                raise BridgeError(f"worker {slot.proc.pid} did not answer a probe")
+            kind, payload = slot.conn.recv()
+            if kind != "probe":
+                raise BridgeError(f"worker {slot.proc.pid}: unexpected reply {kind!r} to a probe")
+            out.append(payload)
+        return out
 
     def worker_pids(self) -> list[int | None]:
         return [s.proc.pid if s is not None else None for s in self._slots]

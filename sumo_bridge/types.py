@@ -10,6 +10,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from sumo_bridge.scenario import Disturbances
+
 NUM_DIRECTIONS = 2
 LEAVE_LIGHT = -1  # phase code for "leave the light alone" in SumoPool.tick
 
@@ -127,3 +129,33 @@ class BridgeError(RuntimeError):
         self.scenario = scenario
         self.seed = seed
         self.detail = detail
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything a worker needs for one run; small and picklable (no JAX, no numpy arrays)."""
+
+    scenario: str  # label for messages and records, e.g. "paper/S4"
+    seed: int
+    net_file: str
+    route_files: tuple[str, ...]
+    directions: tuple[tuple[str, ...], tuple[str, ...]]  # incoming edges of (NS, EW)
+    tls_id: str
+    sumo_version: str
+    initial_phase: int | None = 2  # set before the first step; None leaves the program alone
+    initial_duration: float | None = None  # the rule-based runner also sets 10 s (SPEC 5)
+    begin: float = 0.0
+    end: float = 3600.0
+    time_to_teleport: float = -1.0
+    decision_interval: int = 10
+    sumo_options: tuple[str, ...] = ()
+    disturbances: Disturbances = field(default_factory=Disturbances)
+    max_ticks: int | None = None  # stop after this many decision ticks (truncated run)
+    max_time: float | None = None  # stop once simulation time reaches this (e.g. DQN's 4000 s)
+    measure: bool = True  # False: bare stepping (benchmark baseline), no per-tick records
+    # "ordered": per-vehicle values summed in vehicle.getIDList order (the published runner's
+    # order); "edge": SUMO's own per-edge sums (edge.getCO2Emission / getWaitingTime), fewer calls.
+    # Both match the published traces to the same few ulps (per-vehicle CO2 already differs there).
+    measure_mode: str = "ordered"
+    trip_outputs: bool = True  # tripinfo (+ emissions device) and statistics for the truth
+    fault: tuple[str, int] | None = None  # test hook: ("raise" | "hang" | "exit", at_tick)

@@ -274,3 +274,34 @@ def test_pool__s4_weather_window_and_accident(paper):
     np.testing.assert_array_equal(plain.trace["idle"][before], result.trace["idle"][before])
     after = t >= ev["accident_stop_time"] + 60
     assert result.trace["idle"][after].sum() > plain.trace["idle"][after].sum()
+
+
+_JAX_DRIVER = """
+import sys
+import jax  # the driver imports JAX; its spawned workers must not
+
+from sumo_bridge import SumoPool, load_scenario
+
+if __name__ == "__main__":
+    with SumoPool(load_scenario("paper"), workers=1) as pool:
+        (info,) = pool.probe_workers()
+        print("jax" in info["modules"], "libsumo" in info["modules"], "libsumo" in sys.modules)
+"""
+
+
+@pytest.mark.parametrize("how", ["script", "module"])
+def test_pool__workers_import_no_jax_even_from_a_jax_main(tmp_path, how):
+    (tmp_path / "jax_driver.py").write_text(_JAX_DRIVER)
+    target = [str(tmp_path / "jax_driver.py")] if how == "script" else ["-m", "jax_driver"]
+    proc = subprocess.run(
+        [sys.executable, *target],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    # worker: no jax, libsumo loaded; driver: libsumo never imported
+    assert proc.stdout.split() == ["False", "True", "False"]
