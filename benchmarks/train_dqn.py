@@ -159,15 +159,24 @@ def load_checkpoint(path: Path, cfg: dqn.DQNConfig, template: Any) -> tuple[Any,
         raise ValueError(f"{path}: {err}") from err
 
 
-def load_policy(path: Path, cfg: dqn.DQNConfig) -> tuple[Any, dict[str, Any]]:
-    """(network params, meta) of a policy checkpoint trained under `cfg`."""
+def load_policy_with_meta(
+    path: Path, cfg: dqn.DQNConfig | None = None
+) -> tuple[Any, dict[str, Any]]:
+    """(network params, meta) of a policy checkpoint; it must have been trained under `cfg`
+    (default: configs/models/dqn.toml), else ValueError naming the differing fields."""
+    cfg = load_config()[0] if cfg is None else cfg
     template = dqn.network_init(jax.random.key(0), cfg)
     return load_checkpoint(path, cfg, template)
 
 
+def load_policy(path: Path, cfg: dqn.DQNConfig | None = None) -> Any:
+    """The network params of a policy checkpoint (the `dqn` controller's params)."""
+    return load_policy_with_meta(path, cfg)[0]
+
+
 def default_policy_path(scenario: str) -> Path:
-    """The shipped checkpoint the sweep uses by default: checkpoints/dqn_S{N}.ckpt."""
-    return CHECKPOINT_DIR / f"dqn_{scenario_name(scenario)}.ckpt"
+    """The shipped checkpoint the sweep loads: checkpoints/dqn/dqn_S{N}.ckpt."""
+    return CHECKPOINT_DIR / "dqn" / f"dqn_{scenario_name(scenario)}.ckpt"
 
 
 def write_curve_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
@@ -231,9 +240,9 @@ def _measurement(batch: Any) -> Measurement:
 
 @functools.partial(jax.jit, static_argnums=0)
 def _observe_batch(sensor: SensorConfig, seed_keys: jax.Array, ticks: jax.Array, meas: Measurement):
-    """(W,) observations through the keyed sensor channel (SPEC 3): key of run i at tick t is
-    tick_key(jax.random.key(seed_i), t), so every controller sees the same draws."""
-    keys = jax.vmap(tick_key)(seed_keys, ticks)
+    """(W,) observations through the keyed sensor channel (SPEC 3), keyed exactly as in
+    benchmarks.driver: the first half of split(tick_key(jax.random.key(seed), tick))."""
+    keys = jax.vmap(lambda root, t: jax.random.split(tick_key(root, t))[0])(seed_keys, ticks)
     return jax.vmap(functools.partial(observe, cfg=sensor))(keys, meas)
 
 
@@ -484,67 +493,18 @@ def _run_chunk(
 
 
 def run_controller(
-    pool: Any,
-    sc: Any,
-    controller: Controller,
-    params: Any,
-    seeds: Sequence[int],
-    sensor: SensorConfig,
-    start_kwargs: dict[str, Any] | None = None,
-) -> list[dict[str, float]]:
-    """Run `controller` on `seeds`, W at a time; per seed cum_idle, n_ticks, switches (SPEC 4)."""
-    from sumo_bridge import action_phases
+    pool: Any, controller: Controller, params: Any, seeds: Sequence[int], sensor: SensorConfig
+) -> list[dict[str, Any]]:
+    """Run `controller` on `seeds` through the sweep's lockstep driver (same keyed noise as the
+    sweep); per seed the SPEC 4 metrics plus `truncated`."""
+    from benchmarks.driver import run_chunk
 
-    step = jax.jit(jax.vmap(controller.step, in_axes=(None, 0, 0, 0)))
-    w = pool.workers
-    results: list[dict[str, float]] = []
-    for c in range(0, len(seeds), w):
-        chunk = [int(s) for s in seeds[c : c + w]]
-        padded = chunk + [0] * (w - len(chunk))
-        seed_keys = jax.vmap(jax.random.key)(jnp.asarray(padded))
-        state = jax.vmap(lambda _: controller.init(params))(jnp.arange(w))
-        shown = np.full(w, controller.initial_action, np.int32)
-        idle = np.zeros(w)
-        ticks = np.zeros(w, np.int64)
-        switches = np.zeros(w, np.int64)
-        last = np.full(w, -1)
-        batch = pool.start(chunk, batch_size=w, **(start_kwargs or {}))
-        while not batch.done.all():
-            active = batch.valid.copy()
-            obs = _observe_batch(sensor, seed_keys, jnp.asarray(batch.tick), _measurement(batch))
-            keys = jax.vmap(tick_key)(seed_keys, jnp.asarray(batch.tick))
-            new_state, actions, _ = step(params, state, obs, keys)
-            keep = jnp.asarray(active)
-            state = jax.tree.map(
-                lambda new, old, keep=keep: jnp.where(
-                    jnp.reshape(keep, (w,) + (1,) * (new.ndim - 1)), new, old
-                ),
-                new_state,
-                state,
-            )
-            actions = np.asarray(actions)
-            idle += np.where(active, batch.idle.sum(axis=1), 0.0)
-            ticks += active
-            switches += active & (last >= 0) & (actions != last)
-            last = np.where(active, actions, last)
-            if controller.light_policy == "every_tick":
-                set_mask = active
-            else:
-                set_mask = active & (actions != shown)
-            shown = np.where(set_mask, actions, shown)
-            batch = pool.tick(action_phases(sc, actions, set_mask=set_mask))
-        for i, s in enumerate(pool.summaries()):
-            if getattr(s, "failed", False):
-                raise RuntimeError(f"evaluation run failed in SUMO: {s.error}")
-            results.append(
-                {
-                    "seed": chunk[i],
-                    "cum_idle": float(idle[i]),
-                    "n_ticks": int(ticks[i]),
-                    "switches": int(switches[i]),
-                    "truncated": bool(s.truncated),
-                }
-            )
+    results: list[dict[str, Any]] = []
+    for c in range(0, len(seeds), pool.workers):
+        for out in run_chunk(pool, controller, params, list(seeds[c : c + pool.workers]), sensor):
+            if out.summary.failed:
+                raise RuntimeError(f"evaluation run failed in SUMO: {out.summary.error}")
+            results.append({"seed": out.seed, **out.metrics, "truncated": out.summary.truncated})
     return results
 
 
@@ -567,18 +527,17 @@ def evaluate(
     file_cfg, protocol = load_config()
     cfg = cfg or file_cfg
     checkpoint = Path(checkpoint) if checkpoint is not None else default_policy_path(scenario)
-    params, meta = load_policy(checkpoint, cfg)
+    params, meta = load_policy_with_meta(checkpoint, cfg)
     max_time = cfg.max_time if max_time is None else max_time
     sc = load_scenario(network or meta.get("run", {}).get("network", protocol.network), scenario)
     sensor = sensor_config(sc)
     # A poor policy can gridlock the junction (no teleports), so runs are cut at max_time like
     # the training episodes; a cut run is flagged and counted, its idle is a lower bound.
     with SumoPool(sc, workers=workers, max_time=max_time) as pool:
-        dqn_runs = run_controller(pool, sc, get_controller("dqn"), params, seeds, sensor)
+        dqn_runs = run_controller(pool, get_controller("dqn"), params, seeds, sensor)
         rule_runs = run_controller(
-            pool, sc, get_controller("rule_based"), RuleBasedParams(), seeds, sensor,
-            start_kwargs={"initial_duration": 10.0},
-        )  # fmt: skip
+            pool, get_controller("rule_based"), RuleBasedParams(), seeds, sensor
+        )
     return {
         "scenario": scenario,
         "checkpoint": str(checkpoint),

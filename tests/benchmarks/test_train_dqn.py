@@ -88,7 +88,8 @@ def test_train__outputs_curve_and_policy(full_run):
     # 2 sims x 15 ticks per chunk; 14 stored per sim; updates once 8 are stored, 2 per tick
     assert int(result.learner.buffer.size) == 4 * (TICKS - 1)
     assert int(rows[-1]["updates"]) == int(result.learner.train.updates) > 0
-    params, meta = train_dqn.load_policy(out / "policy.ckpt", CFG)
+    params, meta = train_dqn.load_policy_with_meta(out / "policy.ckpt", CFG)
+    assert _leaves_equal(train_dqn.load_policy(out / "policy.ckpt", CFG), params)
     assert _leaves_equal(params, result.learner.train.params)
     assert meta["run"]["scenario"] == "S2" and meta["run"]["max_ticks"] == TICKS
     assert (out / "curve.png").read_bytes()[:4] == b"\x89PNG"
