@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install test lint bench clean
+.PHONY: install test sweep lint bench clean
 
 install: $(STAMP)
 
@@ -18,6 +18,9 @@ $(STAMP): pyproject.toml
 test: install
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
+
+sweep: install
+	$(BIN)/python -m benchmarks.sweep $(SWEEP_ARGS)
 
 lint: install
 	$(BIN)/ruff check .
