@@ -16,6 +16,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -189,10 +190,41 @@ def _build_into(scenario: Scenario, out: Path) -> None:
     (out / f"{stem}.rou.xml").write_text(route_xml(scenario))
 
 
+def check_network(scenario: Scenario, net_file: str) -> None:
+    """The scenario's edges, light and phases exist in the network; errors name what is missing."""
+    edges: set[str] = set()
+    phases: dict[str, int] = {}
+    for _, el in ET.iterparse(net_file):
+        if el.tag == "edge" and el.get("function") != "internal":
+            edges.add(el.get("id", ""))
+        elif el.tag == "tlLogic":
+            phases[el.get("id", "")] = max(
+                phases.get(el.get("id", ""), 0), len(el.findall("phase"))
+            )
+    where = f"scenario {scenario.name!r} ({net_file})"
+    for d, name in zip(scenario.directions, ("NS", "EW"), strict=True):
+        missing = [e for e in d if e not in edges]
+        if missing:
+            raise ValueError(f"{where}: directions.{name}: edges {missing} are not in the network")
+    dist = scenario.disturbances
+    if dist.accident and dist.accident_edge not in edges:
+        raise ValueError(f"{where}: disturbances.accident_edge {dist.accident_edge!r} not found")
+    sig = scenario.signal
+    if sig.tls_id not in phases:
+        raise ValueError(f"{where}: signal.tls_id {sig.tls_id!r} has no tlLogic in the network")
+    if max(*sig.action_phases, sig.start_phase) >= phases[sig.tls_id]:
+        raise ValueError(
+            f"{where}: signal.action_phases {sig.action_phases} beyond the "
+            f"{phases[sig.tls_id]}-phase program of {sig.tls_id!r}"
+        )
+
+
 def build_scenario(scenario: Scenario, cache_dir: Path | str | None = None) -> SumoFiles:
-    """The SUMO files of a scenario: a user's own files as they are, or generated and cached."""
+    """The SUMO files of a scenario: a user's own files (checked against the scenario's edges
+    and light), or generated and cached."""
     net = scenario.network
     if not isinstance(net, GeneratedNetwork):
+        check_network(scenario, net.net_file)
         return SumoFiles(net.net_file, net.route_files)
     root = Path(cache_dir) if cache_dir is not None else CACHE_DIR
     key = scenario.content_hash(extra=f"sumo={sumo_version()};gen={GENERATOR_VERSION}")

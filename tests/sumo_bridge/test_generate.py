@@ -10,6 +10,7 @@ that follow m(t)") and is close to the published file only at this level.
 """
 
 import collections
+import dataclasses
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -135,3 +136,18 @@ def test_stream_departures__headway_is_base_over_m():
     t = stream_departures(demand, stream, i)
     assert t[0] == 0 and len(t) == 269
     np.testing.assert_allclose(np.diff(t), 48.0 / multiplier(demand, t[:-1]))
+
+
+def test_build_scenario__user_files_checked_against_scenario(reference_dir):
+    sc = load_scenario("reference")
+    files = build_scenario(sc)
+    assert files.net_file == str(reference_dir / "sumo" / "intersection2.net.xml")
+    bad = dataclasses.replace(sc, directions=(("north_in", "nowhere_in"), sc.directions[1]))
+    with pytest.raises(ValueError, match=r"directions\.NS: edges \['nowhere_in'\]"):
+        build_scenario(bad)
+    bad = dataclasses.replace(sc, signal=dataclasses.replace(sc.signal, action_phases=(0, 7)))
+    with pytest.raises(ValueError, match="action_phases"):
+        build_scenario(bad)
+    bad = dataclasses.replace(sc, signal=dataclasses.replace(sc.signal, tls_id="west"))
+    with pytest.raises(ValueError, match="tls_id 'west'"):
+        build_scenario(bad)
