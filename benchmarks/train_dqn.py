@@ -433,6 +433,7 @@ def train(
         write_curve_png(out / "curve.png", curve, f"DQN training, {protocol.network}/{scenario}")
         summary = {
             "run": run_id,
+            "workers": workers,
             "wall_s": total,
             "updates": int(learner.train.updates),
             "final_epsilon": curve[-1]["epsilon"],

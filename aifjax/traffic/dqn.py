@@ -10,7 +10,8 @@ in one add, W = simulations stepped in lockstep by the driver.
   OBSERVED (noisy) counts, CO2 in raw mg/s, B the exact bus counts.
 - Q-network O -> 128 -> 128 -> A with ReLU (flax.linen); Adam (optax) on the mean squared TD error
   against r + gamma max_a' Q_target(s', a'); the target network is copied every `target_sync`
-  updates.
+  updates. SPEC 7 counts 360 "decisions"; there is one update per decision once the buffer holds
+  64 transitions, so counting updates shifts each sync by those first ~64 decisions only.
 - Reward observed at tick t for the action taken at t - 1:
   r_t = -(idle_NS + idle_EW) - 1e-4 (co2_NS + co2_EW) - 0.5 (B_NS + B_EW).
 - Epsilon linear from 1.0 to 0.05 over the first round(0.1 x episodes) episodes, then 0.05.
