@@ -8,11 +8,14 @@ enumeration or greedy rollout, an optax-like ``Agent``); the paper's traffic ins
 
 from aifjax.agent import Agent, AgentConfig, AgentState, AgentTrace, make_agent
 from aifjax.efe import (
+    Contraction,
     OneStep,
     Rollout,
     RolloutConfig,
     ScoreFn,
+    contract,
     enumerate_policies,
+    enumerated_efe,
     exhaustive_efe,
     expected_trajectory,
     greedy_efe,
@@ -77,6 +80,7 @@ __all__ = [
     "AgentTrace",
     "CategoricalMITable",
     "CategoricalObs",
+    "Contraction",
     "EFEComponents",
     "GaussianMITable",
     "GaussianObs",
@@ -91,8 +95,10 @@ __all__ = [
     "categorical_log_preference",
     "categorical_mi",
     "categorical_obs",
+    "contract",
     "entropy",
     "enumerate_policies",
+    "enumerated_efe",
     "exhaustive_efe",
     "expected_trajectory",
     "fit_gaussians",

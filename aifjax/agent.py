@@ -22,14 +22,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from aifjax.efe import (
+    Contraction,
     RolloutConfig,
     enumerate_policies,
-    exhaustive_efe,
+    enumerated_efe,
     greedy_efe,
     model_score_fn,
     one_step_efe,
 )
-from aifjax.filtering import infer_states, predict_model
+from aifjax.filtering import infer_states
 from aifjax.types import Array, EFEComponents, Model
 
 
@@ -46,6 +47,8 @@ class AgentConfig:
     precision: the policy precision of that softmax (also reported in the trace).
     lagged: the greedy continuation's choice rule (see ``RolloutConfig.lagged``).
     unroll: scan unroll of the greedy rollout (performance only).
+    contract: lowering of the small contractions, "dot" or "fused" (performance only; see
+      ``aifjax.efe.Contraction``: "fused" is faster for unbatched calls on CPU, "dot" in batches).
     """
 
     planner: Literal["greedy", "exhaustive"] = "greedy"
@@ -57,6 +60,7 @@ class AgentConfig:
     precision: float = 16.0
     lagged: bool = False
     unroll: int = 5
+    contract: Contraction = "dot"
 
     def __post_init__(self) -> None:
         if self.planner not in ("greedy", "exhaustive"):
@@ -65,6 +69,8 @@ class AgentConfig:
             raise ValueError(
                 f"selection must be 'deterministic' or 'stochastic', got {self.selection!r}"
             )
+        if self.contract not in ("dot", "fused"):
+            raise ValueError(f"contract must be 'dot' or 'fused', got {self.contract!r}")
         if int(self.depth) < 1:
             raise ValueError(f"depth must be >= 1, got {self.depth}")
         if not float(self.precision) > 0:
@@ -98,6 +104,12 @@ class Agent(NamedTuple):
     step: Callable[[Model, AgentState, Array, Array], tuple[AgentState, Array, AgentTrace]]
 
 
+def _select(predicted: Array, action: Array) -> Array:
+    # predicted (A, F, S) already holds every action's one-step prediction of the posterior
+    onehot = jnp.arange(predicted.shape[0], dtype=jnp.int32) == action
+    return jnp.sum(jnp.where(onehot[:, None, None], predicted, 0.0), axis=0)
+
+
 def make_agent(config: AgentConfig = AgentConfig()) -> Agent:
     """Build an ``Agent`` whose ``init``/``step`` close over ``config``.
 
@@ -105,19 +117,29 @@ def make_agent(config: AgentConfig = AgentConfig()) -> Agent:
     that needs other weights composes ``infer_states``, ``greedy_efe``/``exhaustive_efe`` itself.
     """
     rollout = RolloutConfig(config.horizon, config.gamma, config.lagged, config.unroll)
-    score = model_score_fn(config.lam)
+    score = model_score_fn(config.lam, config.contract)
 
     def init(model: Model) -> AgentState:
         return AgentState(prior=model.initial, step=jnp.zeros((), jnp.int32))
 
-    def plan(model: Model, belief: Array) -> tuple[Array, EFEComponents]:
+    def plan(
+        model: Model, belief: Array, weights: Array, first: tuple[EFEComponents, Array]
+    ) -> tuple[np.ndarray, EFEComponents]:
         n_act = model.transitions.shape[1]
-        weights = jnp.ones(model.transitions.shape[:1], belief.dtype)
         if config.planner == "greedy":
             r = greedy_efe(score, rollout, (model, weights), belief, None, n_act)
             return np.arange(n_act, dtype=np.int32)[:, None], r.components
         pols = enumerate_policies(n_act, config.depth)
-        comps = exhaustive_efe(model, belief, pols, weights, gamma=config.gamma, lam=config.lam)
+        comps = enumerated_efe(
+            model,
+            belief,
+            config.depth,
+            weights,
+            gamma=config.gamma,
+            lam=config.lam,
+            how=config.contract,
+            first=first,
+        )
         return pols, comps
 
     def step(
@@ -126,8 +148,8 @@ def make_agent(config: AgentConfig = AgentConfig()) -> Agent:
         n_act = model.transitions.shape[1]
         posterior = infer_states(model, state.prior, obs)
         weights = jnp.ones(model.transitions.shape[:1], posterior.dtype)
-        one, predicted = one_step_efe(model, posterior, weights, config.lam)
-        pols, comps = plan(model, posterior)
+        one, predicted = one_step_efe(model, posterior, weights, config.lam, config.contract)
+        pols, comps = plan(model, posterior, weights, (one, predicted))
         q_pi = jax.nn.softmax(-config.precision * comps.g)
         firsts = jnp.asarray(pols[:, 0])
         onehot = firsts[:, None] == jnp.arange(n_act, dtype=jnp.int32)[None, :]  # (P, A)
@@ -137,7 +159,7 @@ def make_agent(config: AgentConfig = AgentConfig()) -> Agent:
         else:
             action = jax.random.categorical(key, jnp.log(probs)).astype(jnp.int32)
         action = action.astype(jnp.int32)
-        new_state = AgentState(prior=predict_model(model, posterior, action), step=state.step + 1)
+        new_state = AgentState(prior=_select(predicted, action), step=state.step + 1)
         trace = AgentTrace(
             prior=state.prior,
             posterior=posterior,

@@ -20,15 +20,23 @@ from __future__ import annotations
 import itertools
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.scipy.special import xlogy
 
 from aifjax.epistemic import information_gain
 from aifjax.filtering import predict_model
-from aifjax.types import Array, EFEComponents, GaussianMITable, Model
+from aifjax.types import (
+    Array,
+    CategoricalMITable,
+    CategoricalObs,
+    EFEComponents,
+    GaussianMITable,
+    Model,
+)
 
 PyTree = Any
 
@@ -161,25 +169,58 @@ def greedy_efe(
     return run(firsts)
 
 
-def _predict_all_fused(model: Model, belief: Array) -> Array:
-    # (A, F, S) as a broadcast-multiply-reduce: at these tiny sizes XLA fuses it with the
-    # surrounding element-wise work, where a dot would be a separate kernel per step.
-    trans = jnp.swapaxes(model.transitions, 0, 1)  # (A, F, S, S)
-    return jnp.sum(belief[None, :, :, None] * trans, axis=-2)
+Contraction = Literal["dot", "fused"]
+"""How the small per-step contractions are lowered (performance only; results agree to rounding).
+
+"dot": ``einsum`` (a matmul kernel per contraction); fastest once a call is batched (vmap).
+"fused": broadcast-multiply-reduce, which XLA fuses with the element-wise work around it; fewer
+kernels per step, fastest for a single unbatched call on CPU.
+"""
 
 
-def _information_gain_all(model: Model, q: Array) -> Array:
+def contract(spec: str, x: Array, y: Array, how: Contraction) -> Array:
+    """``jnp.einsum(spec, x, y)`` for two operands, lowered as a dot or as a fused reduction."""
+    if how == "dot":
+        return jnp.einsum(spec, x, y)
+    if how != "fused":
+        raise ValueError(f"contraction must be 'dot' or 'fused', got {how!r}")
+    ins, out = spec.split("->")
+    lx, ly = ins.split(",")
+    letters = "".join(dict.fromkeys(lx + ly))  # union, first-seen order
+
+    def aligned(z: Array, lz: str) -> Array:
+        # transpose to the order of ``letters``, then insert size-1 axes for missing letters
+        own = [c for c in letters if c in lz]
+        z = jnp.transpose(z, [lz.index(c) for c in own])
+        return z.reshape([z.shape[own.index(c)] if c in lz else 1 for c in letters])
+
+    prod = aligned(x, lx) * aligned(y, ly)
+    summed = tuple(i for i, c in enumerate(letters) if c not in out)
+    red = jnp.sum(prod, axis=summed)
+    kept = [c for c in letters if c in out]
+    return jnp.transpose(red, [kept.index(c) for c in out])
+
+
+def _predict_all(model: Model, belief: Array, how: Contraction) -> Array:
+    return contract("fs,fast->aft", belief, model.transitions, how)  # (A, F, S)
+
+
+def _information_gain_all(model: Model, q: Array, how: Contraction) -> Array:
     # (A, F) information gain of every predicted factor belief q (A, F, S).
     if isinstance(model.epistemic, GaussianMITable):
-        kq = jnp.sum(model.epistemic.kernel[None, :, :, :] * q[:, :, None, :], axis=-1)
+        kq = contract("fij,afj->afi", model.epistemic.kernel, q, how)
         pos = q > 0
         return -jnp.sum(jnp.where(pos, q * jnp.log(jnp.where(pos, kq, 1.0)), 0.0), axis=-1)
+    if isinstance(model.epistemic, CategoricalMITable) and isinstance(model.obs, CategoricalObs):
+        qo = contract("fos,afs->afo", model.obs.matrix, q, how)  # (A, F, O)
+        h_qo = -jnp.sum(xlogy(qo, qo), axis=-1)
+        return h_qo - jnp.sum(q * model.epistemic.column_entropy[None, :, :], axis=-1)
     per_factor = jax.vmap(information_gain)  # over F
     return jax.vmap(per_factor, in_axes=(None, None, 0))(model.obs, model.epistemic, q)
 
 
 def one_step_efe(
-    model: Model, belief: Array, weights: Array, lam: float
+    model: Model, belief: Array, weights: Array, lam: float, how: Contraction = "dot"
 ) -> tuple[EFEComponents, Array]:
     """Paper-faithful one-step terms for every joint action (SPEC 6.3).
 
@@ -188,20 +229,21 @@ def one_step_efe(
       belief: (F, S) current belief.
       weights: (F,) pragmatic weight of each factor (e.g. load shares; ones for a plain sum).
       lam: epistemic weight lambda.
+      how: lowering of the contractions (performance only, see ``Contraction``).
 
     Returns:
       (EFEComponents with (A,) leaves, predicted beliefs (A, F, S)).
     """
-    q = _predict_all_fused(model, belief)  # (A, F, S)
+    q = _predict_all(model, belief, how)  # (A, F, S)
     lp = model.log_preference[None, :, :]
     pv_af = jnp.sum(jnp.where(q > 0, q * lp, 0.0), axis=-1)  # (A, F)
-    ev_af = _information_gain_all(model, q)
+    ev_af = _information_gain_all(model, q, how)
     pv = jnp.sum(pv_af * weights[None, :], axis=-1)
     ev = jnp.sum(ev_af, axis=-1)
     return EFEComponents(pv=pv, ev=ev, g=-(pv + lam * ev)), q
 
 
-def model_score_fn(lam: float) -> ScoreFn:
+def model_score_fn(lam: float, how: Contraction = "dot") -> ScoreFn:
     """The paper-faithful ScoreFn for ``greedy_efe`` with constant pragmatic weights.
 
     params = (model, weights (F,)); belief (F, S); aux is unused (pass ``None``).
@@ -209,7 +251,7 @@ def model_score_fn(lam: float) -> ScoreFn:
 
     def score(params: tuple[Model, Array], belief: Array, aux: None) -> OneStep:
         model, weights = params
-        comps, q = one_step_efe(model, belief, weights, lam)
+        comps, q = one_step_efe(model, belief, weights, lam, how)
         return OneStep(g=comps.g, components=comps, next_belief=q, next_aux=aux)
 
     return score
@@ -255,6 +297,44 @@ def exhaustive_efe(
     return jax.vmap(lambda p: policy_efe(model, belief, p, weights, gamma=gamma, lam=lam))(
         jnp.asarray(policies, dtype=jnp.int32)
     )
+
+
+def enumerated_efe(
+    model: Model,
+    belief: Array,
+    depth: int,
+    weights: Array,
+    *,
+    gamma: float,
+    lam: float,
+    how: Contraction = "dot",
+    first: tuple[EFEComponents, Array] | None = None,
+) -> EFEComponents:
+    """EFE components of all A^K policies, in ``enumerate_policies(A, K)`` order, (A^K,) leaves.
+
+    Equal to ``exhaustive_efe`` on the full enumeration, computed by expanding the policy tree one
+    level at a time so that shared prefixes are scored once (sum_t A^t one-step evaluations
+    instead of K A^K). ``first`` may pass ``one_step_efe(model, belief, weights, lam, how)``
+    when the caller already has it (it is then not recomputed).
+    """
+    if int(depth) < 1:
+        raise ValueError(f"depth must be >= 1, got {depth}")
+    n_act = model.transitions.shape[1]
+    beliefs = belief[None]  # (A^t, F, S)
+    acc = None
+    for t in range(int(depth)):
+        if t == 0 and first is not None:
+            comps, q = jax.tree.map(lambda x: x[None], first)
+        else:
+            comps, q = jax.vmap(lambda b: one_step_efe(model, b, weights, lam, how))(beliefs)
+        disc = float(gamma) ** t
+        step = jax.tree.map(lambda c, d=disc: d * c, comps)  # (A^t, A)
+        if acc is not None:
+            step = jax.tree.map(lambda c, prev: c + prev[:, None], step, acc)
+        acc = jax.tree.map(lambda c: c.reshape(-1), step)  # (A^(t+1),) prefix-major
+        beliefs = q.reshape(-1, *q.shape[2:])
+    assert acc is not None and acc.g.shape == (n_act ** int(depth),)
+    return acc
 
 
 def expected_trajectory(model: Model, belief: Array, policy: Array) -> Array:

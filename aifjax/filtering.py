@@ -56,9 +56,14 @@ def update(prior: Array, log_lik: Array) -> Array:
       log_lik: (S,) log-likelihood of the observation per state.
 
     Returns:
-      (S,) posterior probabilities, summing to 1, with exact zeros where the prior is zero.
+      (S,) posterior probabilities, summing to 1, with exact zeros where the prior is zero; the
+      prior itself if the observation is impossible under every state of nonzero prior mass.
     """
-    return jnp.exp(log_update(jnp.log(prior), log_lik))
+    z = jnp.log(prior) + log_lik
+    m = jnp.max(z)
+    ok = jnp.isfinite(m)
+    e = jnp.exp(z - jnp.where(ok, m, 0.0))
+    return jnp.where(ok, e / jnp.sum(e), prior)
 
 
 def predict(belief: Array, transition: Array) -> Array:

@@ -263,3 +263,38 @@ def test_greedy_efe__float32_stays_float32():
         2,
     )
     assert r.g.dtype == jnp.float32 and r.components.pv.dtype == jnp.float32
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_enumerated_efe__equals_exhaustive_on_full_enumeration(case):
+    kind, f, s, a, k = case
+    model, _ = _model(kind, f, s, a, np.float64, seed=5)
+    b = jnp.asarray(rand_stochastic(np.random.default_rng(6), (f, s), zeros=True))
+    w = jnp.linspace(0.5, 1.5, f)
+    fast = jax.jit(lambda m, b, w: ax.enumerated_efe(m, b, k, w, gamma=0.8, lam=0.7))(model, b, w)
+    slow = ax.exhaustive_efe(model, b, ax.enumerate_policies(a, k), w, gamma=0.8, lam=0.7)
+    for x, y in zip(fast, slow, strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["gaussian", "categorical"])
+def test_one_step_efe__fused_contraction_equals_dot(kind):
+    model, _ = _model(kind, 2, 5, 3, np.float64, seed=8)
+    b = jnp.asarray(rand_stochastic(np.random.default_rng(9), (2, 5)))
+    w = jnp.array([0.4, 1.3])
+    dot_c, dot_q = ax.one_step_efe(model, b, w, 0.5, "dot")
+    fus_c, fus_q = jax.jit(lambda m, b, w: ax.one_step_efe(m, b, w, 0.5, "fused"))(model, b, w)
+    np.testing.assert_allclose(fus_q, dot_q, rtol=1e-12)
+    for x, y in zip(fus_c, dot_c, strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12)
+
+
+def test_contract__matches_einsum_and_rejects_unknown_lowering():
+    rng = np.random.default_rng(0)
+    for spec, xs, ys in [("fs,fast->aft", (2, 5), (2, 3, 5, 5)), ("adt,t->ad", (3, 2, 5), (5,))]:
+        x, y = rng.normal(size=xs), rng.normal(size=ys)
+        np.testing.assert_allclose(
+            ax.contract(spec, x, y, "fused"), np.einsum(spec, x, y), rtol=1e-12, atol=1e-12
+        )
+    with pytest.raises(ValueError, match="contraction must be"):
+        ax.contract("i,i->", np.ones(2), np.ones(2), "blas")
