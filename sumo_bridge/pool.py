@@ -21,6 +21,8 @@ from __future__ import annotations
 import contextlib
 import logging
 import multiprocessing as mp
+import pickle
+import select
 import sys
 import time
 import weakref
@@ -98,6 +100,18 @@ class _Slot:
             self.proc.start()
         child.close()
         self.conn: Connection = parent
+        self._poller = select.poll()  # persistent: cheaper per tick than Connection.poll
+        self._poller.register(parent.fileno(), select.POLLIN)
+
+    def send(self, msg: tuple) -> None:
+        self.conn.send_bytes(pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL))
+
+    def poll(self, timeout_s: float) -> bool:
+        """True once a message (or EOF: the worker died) can be read, False after timeout."""
+        return bool(self._poller.poll(max(0, int(timeout_s * 1000 + 0.999))))
+
+    def recv(self) -> Any:
+        return pickle.loads(self.conn.recv_bytes())
 
     def stop(self, grace_s: float = 2.0) -> None:
         if self.proc.is_alive():
@@ -345,7 +359,7 @@ class SumoPool:
         slot = self._slots[i]
         assert slot is not None
         try:
-            slot.conn.send(msg)
+            slot.send(msg)
         except (OSError, ValueError):
             pass  # a dead worker is detected (and handled) while collecting
 
@@ -374,10 +388,10 @@ class SumoPool:
             assert slot is not None
             left = timeouts[i] - (time.monotonic() - start)
             try:
-                if not slot.conn.poll(max(left, 0.0)):
+                if not slot.poll(max(left, 0.0)):
                     out[i] = ("hang", timeouts[i])
                     continue
-                out[i] = slot.conn.recv()
+                out[i] = slot.recv()
             except (EOFError, OSError):
                 slot.proc.join(1.0)
                 out[i] = ("crash", slot.proc.exitcode)

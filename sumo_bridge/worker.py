@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import os
+import pickle
 import shutil
 import signal
 import sys
@@ -391,7 +392,7 @@ def worker_main(conn: Connection) -> None:
                 sim.cleanup()
                 sim = None
         try:
-            conn.send(reply)
+            conn.send_bytes(pickle.dumps(reply, protocol=pickle.HIGHEST_PROTOCOL))
         except (BrokenPipeError, OSError):
             break
         if reply[0] == "done":
