@@ -89,7 +89,8 @@ class RunSummary:
     """End of one run: the trip-level truth from SUMO itself (SPEC 4, last paragraph).
 
     truth keys: arrived (throughput), loaded, inserted, running_at_end, waiting_at_end (insertion
-    backlog left), teleports, collisions, tripinfo_{waiting_time,time_loss,depart_delay}_{sum,mean}
+    backlog left), teleports (total, including collision teleports), teleports_{jam,yield,
+    wrong_lane}, collisions, tripinfo_{waiting_time,time_loss,depart_delay}_{sum,mean}
     (s, over the trips in tripinfo), co2_integrated_mg (every vehicle, every 1 s step), and
     pending_{max,mean} (insertion backlog sampled at the decision ticks).
     """

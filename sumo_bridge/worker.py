@@ -321,7 +321,11 @@ def _read_truth(outdir: str) -> dict[str, float]:
             waiting_at_end=float(v.get("waiting", "0")),
         )
     if tp is not None:
+        # total includes collision teleports (SUMO's collision.action default); jam teleports are
+        # off (time-to-teleport -1)
         truth["teleports"] = float(tp.get("total", "0"))
+        for key, attr in (("jam", "jam"), ("yield", "yield"), ("wrong_lane", "wrongLane")):
+            truth[f"teleports_{key}"] = float(tp.get(attr, "0"))
     if sf is not None:
         truth["collisions"] = float(sf.get("collisions", "0"))
     return truth

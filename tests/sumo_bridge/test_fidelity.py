@@ -84,3 +84,5 @@ def test_replay__published_aif_trace_reproduced(reference_dir, measure_mode):
         assert truth["arrived"] == truth["loaded"] == 1859
         assert truth["waiting_at_end"] == 0 and truth["running_at_end"] == 0
         assert truth["co2_integrated_mg"] > 0 and truth["tripinfo_time_loss_mean"] > 0
+        # no jam teleports (time-to-teleport -1); seed 2 has one collision, teleported by SUMO
+        assert truth["teleports_jam"] == 0 and truth["teleports"] == truth["collisions"]
