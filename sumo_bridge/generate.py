@@ -190,8 +190,9 @@ def _build_into(scenario: Scenario, out: Path) -> None:
     (out / f"{stem}.rou.xml").write_text(route_xml(scenario))
 
 
-def check_network(scenario: Scenario, net_file: str) -> None:
-    """The scenario's edges, light and phases exist in the network; errors name what is missing."""
+def check_network(scenario: Scenario, net_file: str) -> int:
+    """The scenario's edges, light and phases exist in the network; errors name what is missing.
+    Returns the number of phases of the scenario's traffic-light program."""
     edges: set[str] = set()
     phases: dict[str, int] = {}
     for _, el in ET.iterparse(net_file):
@@ -217,6 +218,7 @@ def check_network(scenario: Scenario, net_file: str) -> None:
             f"{where}: signal.action_phases {sig.action_phases} beyond the "
             f"{phases[sig.tls_id]}-phase program of {sig.tls_id!r}"
         )
+    return phases[sig.tls_id]
 
 
 def build_scenario(scenario: Scenario, cache_dir: Path | str | None = None) -> SumoFiles:

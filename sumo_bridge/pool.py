@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from sumo_bridge.generate import SumoFiles, build_scenario, sumo_version
+from sumo_bridge.generate import SumoFiles, build_scenario, check_network, sumo_version
 from sumo_bridge.scenario import Scenario
 from sumo_bridge.types import (
     LEAVE_LIGHT,
@@ -175,6 +175,7 @@ class SumoPool:
             raise ValueError(f"measure_mode: expected 'ordered' or 'edge', got {measure_mode!r}")
         self.scenario = scenario
         self.files: SumoFiles = build_scenario(scenario, cache_dir)
+        self.num_phases = check_network(scenario, self.files.net_file)
         self.timeout_s = float(timeout_s)
         self.max_ticks = max_ticks
         self.max_time = max_time
@@ -303,10 +304,14 @@ class SumoPool:
         if phases.shape != (b,) or not np.issubdtype(phases.dtype, np.integer):
             raise ValueError(f"phases: expected ({b},) integers, got {phases.dtype} {phases.shape}")
         live = [i for i, r in enumerate(self._rows) if not r.done]
+        for i in live:  # validate every row before any worker moves
+            p = int(phases[i])
+            if not LEAVE_LIGHT <= p < self.num_phases:
+                raise ValueError(
+                    f"phases[{i}]: expected -1 or a phase index below {self.num_phases}, got {p}"
+                )
         for i in live:
             p = int(phases[i])
-            if p < LEAVE_LIGHT:
-                raise ValueError(f"phases[{i}]: expected a phase index >= 0 or -1, got {p}")
             self._rows[i].phases.append(p)
             self._send(i, ("tick", p))
         return self._collect(live)

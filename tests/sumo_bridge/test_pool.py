@@ -100,6 +100,8 @@ def test_pool__shapes_dtypes_and_truncation(paper):
             pool.tick(np.zeros(3, np.int32))
         with pytest.raises(ValueError, match="phases"):
             pool.tick(np.zeros(2, np.float64))
+        with pytest.raises(ValueError, match=r"phases\[1\]: expected -1 or a phase index below 4"):
+            pool.tick(np.array([0, 4], np.int32))
         with pytest.raises(RuntimeError, match="still live"):
             pool.start([3])
         for _ in range(2):
