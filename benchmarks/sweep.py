@@ -12,7 +12,6 @@ are written (benchmarks.report). All configuration is validated before any simul
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import functools
 import json
 import os
@@ -30,9 +29,8 @@ import numpy as np
 import pandas as pd
 
 from aifjax.traffic.controller import CONTROLLERS, Controller, get_controller
-from aifjax.traffic.rule_based import RuleBasedParams
 from aifjax.traffic.sensor import SensorConfig
-from benchmarks.common import load_model
+from benchmarks.common import controller_and_params
 from benchmarks.driver import RunOutput, run_chunk
 from benchmarks.store import RunStore, run_key
 from benchmarks.sweep_config import (
@@ -82,42 +80,35 @@ def dqn_checkpoint_path(cfg: SweepConfig, number: int) -> Path:
     return resolve_path(cfg.dqn_checkpoints) / f"dqn_S{number}.ckpt"
 
 
-def controller_params(cfg: SweepConfig, name: str, number: int) -> tuple[Any, str]:
-    """(params, hash of what determines them) of controller `name` in scenario S<number>."""
+@functools.cache
+def _from_model_file(model: str, name: str) -> tuple[Controller, Any, str]:
+    """Rule-based and AIF controllers: one Controller object per (model file, name), so the
+    driver's jitted step (cached on it) compiles once per sweep."""
+    path = resolve_path(model)
+    controller, params = controller_and_params(name, path)
     if name in ("rule_based", "rule_based_fixed"):
-        params = RuleBasedParams()
-        return params, config_hash(name, params._asdict())
-    if name in ("aif_reference", "aif"):
-        path = resolve_path(cfg.model)
-        spec = load_model(path)
-        return spec.model, config_hash(name, path.read_bytes().decode())
-    if name == "dqn":
-        from benchmarks.train_dqn import load_policy
+        return controller, params, config_hash(name, params._asdict())
+    return controller, params, config_hash(name, path.read_text())
 
-        path = dqn_checkpoint_path(cfg, number)
-        if not path.is_file():
-            raise SweepConfigError(
-                f"dqn: no checkpoint for scenario {number} at {path} "
-                f"(train one: python -m benchmarks.train_dqn --scenario {number} --ship)"
-            )
-        params = load_policy(path)
-        return params, config_hash(name, path.read_bytes().hex())
-    raise SweepConfigError(f"controller {name!r} has no parameter recipe in the sweep")
+
+def controller_setup(cfg: SweepConfig, name: str, number: int) -> tuple[Controller, Any, str]:
+    """(controller, params, hash of what determines them) of `name` in scenario S<number>."""
+    if name != "dqn":
+        return _from_model_file(cfg.model, name)
+    from benchmarks.train_dqn import load_policy
+
+    path = dqn_checkpoint_path(cfg, number)
+    if not path.is_file():
+        raise SweepConfigError(
+            f"dqn: no checkpoint for scenario {number} at {path} "
+            f"(train one: python -m benchmarks.train_dqn --scenario {number} --ship)"
+        )
+    return _dqn_controller(), load_policy(path), config_hash(name, path.read_bytes().hex())
 
 
 @functools.cache
-def controller_for(cfg: SweepConfig, name: str) -> Controller:
-    """One Controller object per (sweep, name): the driver's jitted step is cached on it."""
-    if name in ("aif_reference", "aif"):
-        spec = load_model(resolve_path(cfg.model))
-        settings = spec.reference if name == "aif_reference" else spec.paper
-        return get_controller(name, **_mode_options(name, settings))
-    return get_controller(name)
-
-
-def _mode_options(name: str, settings: Any) -> dict[str, Any]:
-    """The model file's [modes.<name>] table as the controller's keyword options."""
-    return dataclasses.asdict(settings)
+def _dqn_controller() -> Controller:
+    return get_controller("dqn")
 
 
 def sensor_for(scenario: Scenario) -> SensorConfig:
@@ -140,8 +131,7 @@ def validate(cfg: SweepConfig) -> dict[tuple[int, str], str]:
     for number in cfg.scenarios:
         scenario = scenario_for(cfg, number)
         for name in cfg.controllers:
-            controller_for(cfg, name)
-            _, h = controller_params(cfg, name, number)
+            _, _, h = controller_setup(cfg, name, number)
             hashes[(number, name)] = config_hash(scenario.content_hash(), h)
     return hashes
 
@@ -196,8 +186,7 @@ def iter_job(cfg: SweepConfig, job: Job, h: str, pool: SumoPool):
     """Runs one job's seeds through `pool`, a lockstep batch of pool.workers at a time, and
     yields each batch's records as soon as it is finished."""
     jax.config.update("jax_enable_x64", True)
-    controller = controller_for(cfg, job.controller)
-    params, _ = controller_params(cfg, job.controller, job.scenario)
+    controller, params, _ = controller_setup(cfg, job.controller, job.scenario)
     sensor = sensor_for(pool.scenario)
     for i in range(0, len(job.seeds), pool.workers):
         seeds = job.seeds[i : i + pool.workers]
