@@ -21,7 +21,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import multiprocessing as mp
-import pickle
 import select
 import sys
 import time
@@ -33,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from sumo_bridge import wire
 from sumo_bridge.generate import SumoFiles, build_scenario, check_network, sumo_version
 from sumo_bridge.scenario import Scenario
 from sumo_bridge.types import (
@@ -42,7 +42,6 @@ from sumo_bridge.types import (
     RunFailure,
     RunSummary,
     TickBatch,
-    TickRecord,
     empty_batch,
     write_record,
 )
@@ -99,24 +98,29 @@ class _Slot:
         with _without_main_module():
             self.proc.start()
         child.close()
-        self.conn: Connection = parent
+        self.conn: Connection = parent  # owns the socket; frames go through its fd
+        self.fd = parent.fileno()
         self._poller = select.poll()  # persistent: cheaper per tick than Connection.poll
         self._poller.register(parent.fileno(), select.POLLIN)
 
     def send(self, msg: tuple) -> None:
-        self.conn.send_bytes(pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL))
+        if msg[0] == "tick":
+            wire.send_tick(self.fd, msg[1])
+        else:
+            wire.send_obj(self.fd, msg)
 
     def poll(self, timeout_s: float) -> bool:
         """True once a message (or EOF: the worker died) can be read, False after timeout."""
         return bool(self._poller.poll(max(0, int(timeout_s * 1000 + 0.999))))
 
     def recv(self) -> Any:
-        return pickle.loads(self.conn.recv_bytes())
+        """The next message; ("rec", packed bytes) for a tick record (see sumo_bridge.wire)."""
+        return wire.decode(*wire.recv_frame(self.fd))
 
     def stop(self, grace_s: float = 2.0) -> None:
         if self.proc.is_alive():
             try:
-                self.conn.send(("close",))
+                self.send(("close",))
             except (OSError, ValueError):
                 pass
             self.proc.join(grace_s)
@@ -213,10 +217,10 @@ class SumoPool:
         out = []
         for slot in self._slots:
             assert slot is not None
-            slot.conn.send(("probe",))
-            if not slot.conn.poll(self.timeout_s):
+            slot.send(("probe",))
+            if not slot.poll(self.timeout_s):
                 raise BridgeError(f"worker {slot.proc.pid} did not answer a probe")
-            kind, payload = slot.conn.recv()
+            kind, payload = slot.recv()
             if kind != "probe":
                 raise BridgeError(f"worker {slot.proc.pid}: unexpected reply {kind!r} to a probe")
             out.append(payload)
@@ -334,18 +338,19 @@ class SumoPool:
                 slot = idle.pop()
                 k, seed = todo.pop(0)
                 cfg = self.run_config(seed, measure=False, initial_phase=None, trip_outputs=outputs)
-                slot.conn.send(("bare", cfg))
+                slot.send(("bare", cfg))
                 busy[slot.conn] = k
             ready = wait(list(busy), timeout=self.timeout_s * 100)
             if not ready:
                 raise BridgeError(f"bare runs: no worker answered within {self.timeout_s * 100} s")
             for conn in ready:
-                kind, payload = conn.recv()
+                slot = next(s for s in self._slots if s is not None and s.conn is conn)
+                kind, payload = slot.recv()
                 k = busy.pop(conn)  # type: ignore[call-overload]
                 if kind != "bare":
                     raise BridgeError(f"bare run of seed {seeds[k]} failed: {payload}")
                 out[k] = payload
-                idle.append(next(s for s in self._slots if s is not None and s.conn is conn))
+                idle.append(slot)
         return [out[k] for k in range(len(seeds))]
 
     @property
@@ -455,9 +460,8 @@ class SumoPool:
         row, batch = self._rows[i], self._batch
         assert batch is not None
         if kind == "rec":
-            rec: TickRecord = payload
-            row.records.append(rec)
-            write_record(batch, i, rec)
+            row.records.append(payload)
+            write_record(batch, i, wire.unpack_record(payload))
             batch.valid[i] = True
         elif kind == "done":
             summary: RunSummary = payload

@@ -70,18 +70,20 @@ def empty_batch(b: int) -> TickBatch:
     )
 
 
-def write_record(batch: TickBatch, row: int, rec: TickRecord) -> None:
-    """Fill one row of a (mutable, freshly built) batch from a worker record."""
-    batch.time[row] = rec.time
-    batch.tick[row] = rec.tick
-    batch.count[row] = rec.count
-    batch.heavy[row] = rec.heavy
-    batch.bus[row] = rec.bus
-    batch.idle[row] = rec.idle
-    batch.co2[row] = rec.co2
-    batch.phase_shown[row] = rec.phase_shown
-    batch.weather[row] = rec.weather
-    batch.pending[row] = rec.pending
+def write_record(batch: TickBatch, row: int, flat: tuple) -> None:
+    """Fill one row of a (mutable, freshly built) batch from a flat record (wire.unpack_record)."""
+    (t, tick, c0, c1, k0, k1, b0, b1, i0, i1, x0, x1, phase, weather, pending) = flat
+    batch.time[row] = t
+    batch.tick[row] = tick
+    count, heavy, bus, idle, co2 = batch.count, batch.heavy, batch.bus, batch.idle, batch.co2
+    count[row, 0], count[row, 1] = c0, c1
+    heavy[row, 0], heavy[row, 1] = k0, k1
+    bus[row, 0], bus[row, 1] = b0, b1
+    idle[row, 0], idle[row, 1] = i0, i1
+    co2[row, 0], co2[row, 1] = x0, x1
+    batch.phase_shown[row] = phase
+    batch.weather[row] = weather
+    batch.pending[row] = pending
 
 
 @dataclass(frozen=True)

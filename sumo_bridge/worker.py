@@ -12,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import os
-import pickle
 import shutil
 import signal
 import sys
@@ -22,6 +21,7 @@ import traceback
 import xml.etree.ElementTree as ET
 from multiprocessing.connection import Connection
 
+from sumo_bridge import wire
 from sumo_bridge._libsumo import libsumo
 from sumo_bridge.types import LEAVE_LIGHT, RunConfig, RunSummary, TickRecord
 
@@ -346,14 +346,16 @@ def _die_with_parent() -> None:
 
 def worker_main(conn: Connection) -> None:
     """Serve one run at a time: ("start", RunConfig) | ("tick", phase) | ("replay", cfg, phases)
-    | ("close",). Replies: ("rec", TickRecord) | ("done", RunSummary) | ("recs", [TickRecord])
-    | ("error", traceback text). Ctrl-C is the parent's to handle; the worker ignores SIGINT."""
+    | ("bare", cfg) | ("probe",) | ("close",). Replies: ("rec", TickRecord) | ("done",
+    RunSummary) | ("recs", ([packed records], summary)) | ("error", traceback text) | ...
+    Frames per sumo_bridge.wire. Ctrl-C is the parent's to handle; the worker ignores SIGINT."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent()
+    fd = conn.fileno()
     sim: Simulation | None = None
     while True:
         try:
-            msg = conn.recv()
+            msg = wire.decode(*wire.recv_frame(fd))
         except (EOFError, OSError):
             break
         op = msg[0]
@@ -377,7 +379,8 @@ def worker_main(conn: Connection) -> None:
                 summary = None
                 if recs[-1] is None:
                     summary, sim = sim.close(), None
-                reply = ("recs", (recs, summary))
+                packed = [wire.pack_record(r) if r is not None else None for r in recs]
+                reply = ("recs", (packed, summary))
             elif op == "probe":
                 reply = ("probe", {"pid": os.getpid(), "modules": sorted(sys.modules)})
             elif op == "bare":
@@ -396,7 +399,10 @@ def worker_main(conn: Connection) -> None:
                 sim.cleanup()
                 sim = None
         try:
-            conn.send_bytes(pickle.dumps(reply, protocol=pickle.HIGHEST_PROTOCOL))
+            if reply[0] == "rec":
+                wire.send_record(fd, reply[1])
+            else:
+                wire.send_obj(fd, reply)
         except (BrokenPipeError, OSError):
             break
         if reply[0] == "done":

@@ -1,0 +1,85 @@
+"""The pipe protocol between the pool and its workers: small typed binary frames.
+
+A frame is a 5-byte header (kind, payload length) and a payload. The two messages of every
+decision tick have fixed binary layouts (a phase code; a TickRecord), everything else (start,
+replay, summaries, errors) is pickled. One syscall per frame on the hot path keeps the lockstep
+round trip short. Reads loop until the frame is complete; EOF (the peer died) raises EOFError.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import struct
+from typing import Any
+
+from sumo_bridge.types import TickRecord
+
+HEADER = struct.Struct("<BI")
+PICKLED, TICK, RECORD = 1, 2, 3
+_PHASE = struct.Struct("<i")
+# time, tick, count(2), heavy(2), bus(2), idle(2), co2(2), phase_shown, weather, pending
+_RECORD = struct.Struct("<di6i4di?i")
+
+
+def pack_record(rec: TickRecord) -> bytes:
+    return _RECORD.pack(
+        rec.time, rec.tick, *rec.count, *rec.heavy, *rec.bus, *rec.idle, *rec.co2,
+        rec.phase_shown, rec.weather, rec.pending,
+    )  # fmt: skip
+
+
+def unpack_record(data: bytes) -> tuple:
+    """The flat tuple (time, tick, c_NS, c_EW, k_NS, k_EW, b_NS, b_EW, idle_NS, idle_EW, co2_NS,
+    co2_EW, phase_shown, weather, pending)."""
+    return _RECORD.unpack(data)
+
+
+def _write(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        n = os.write(fd, view)
+        view = view[n:]
+
+
+def _read(fd: int, n: int) -> bytes:
+    chunks, left = [], n
+    while left:
+        chunk = os.read(fd, left)
+        if not chunk:
+            raise EOFError("peer closed the pipe")
+        chunks.append(chunk)
+        left -= len(chunk)
+    return chunks[0] if len(chunks) == 1 else b"".join(chunks)
+
+
+def send_frame(fd: int, kind: int, payload: bytes) -> None:
+    _write(fd, HEADER.pack(kind, len(payload)) + payload)
+
+
+def recv_frame(fd: int) -> tuple[int, bytes]:
+    kind, n = HEADER.unpack(_read(fd, HEADER.size))
+    return kind, _read(fd, n) if n else b""
+
+
+def send_obj(fd: int, obj: Any) -> None:
+    send_frame(fd, PICKLED, pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def send_tick(fd: int, phase: int) -> None:
+    send_frame(fd, TICK, _PHASE.pack(phase))
+
+
+def send_record(fd: int, rec: TickRecord) -> None:
+    send_frame(fd, RECORD, pack_record(rec))
+
+
+def decode(kind: int, payload: bytes) -> tuple:
+    """A frame as a message tuple: ("tick", phase), ("rec", packed record) or the pickled tuple."""
+    if kind == TICK:
+        return ("tick", _PHASE.unpack(payload)[0])
+    if kind == RECORD:
+        return ("rec", payload)
+    if kind == PICKLED:
+        return pickle.loads(payload)
+    raise ValueError(f"unknown frame kind {kind}")
