@@ -150,18 +150,22 @@ class Simulation:
         step, expected = libsumo.simulationStep, libsumo.simulation.getMinExpectedNumber
         get_time = libsumo.simulation.getTime
         dist = cfg.disturbances
+        max_time = cfg.max_time
+        next_eval = self._next_eval
+        per_step = dist.weather or self._acc_state in ("armed", "active")
         while expected() > 0:
-            if cfg.max_time is not None and self._time >= cfg.max_time:
+            if max_time is not None and self._time >= max_time:
                 self._truncated = True
                 return None
             step()
             t = get_time()
             self._time = t
-            if dist.weather:
-                self._weather = dist.weather_start <= t < dist.weather_end
-            if self._acc_state in ("armed", "active"):
-                self._accident(t)
-            if t == self._next_eval:
+            if per_step:
+                if dist.weather:
+                    self._weather = dist.weather_start <= t < dist.weather_end
+                if self._acc_state in ("armed", "active"):
+                    self._accident(t)
+            if t == next_eval:
                 self._next_eval += cfg.decision_interval
                 self._ticks += 1
                 if cfg.fault is not None and cfg.fault[1] == self._ticks:
