@@ -13,7 +13,15 @@ its start with the same seed and the phases sent so far (SUMO is deterministic, 
 records are checked against the ones already delivered), then carries on. If the retry fails too,
 the run is recorded as a `RunFailure` and its row is done. Errors are kept in `pool.errors` and
 logged; `summaries()` has one entry per seed. `close()` (also on Ctrl-C through the context
-manager, and at interpreter exit) shuts every worker down; workers also die with their parent.
+manager, and at interpreter exit) shuts every worker down; workers also die with their parent
+(Linux PR_SET_PDEATHSIG, which follows the *thread* that started them: create and tick the pool
+from a thread that outlives it, e.g. the main thread). Workers do not re-import the driver's
+__main__ module, so a driver that imports JAX never gets JAX into its workers.
+
+Messages are small binary frames (sumo_bridge.wire): per tick a phase code down and a fixed-layout
+record up. Measurement per tick (SPEC 4) uses 4 edge queries, one vehicle list and two calls per
+vehicle on the incoming edges ("ordered", published summation order) or 12 per-edge aggregates
+plus type look-ups cached per vehicle ("edge").
 """
 
 from __future__ import annotations
