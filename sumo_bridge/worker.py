@@ -81,6 +81,8 @@ class Simulation:
         self._outdir = tempfile.mkdtemp(prefix=f"sumo_bridge_{cfg.seed}_")
         libsumo.start(self.command())
         self._running = True
+        # the version actually running (eclipse-sumo and libsumo are pinned to the same release)
+        self._version = libsumo.getVersion()[1].removeprefix("SUMO ").strip()
         if cfg.initial_phase is not None:
             libsumo.trafficlight.setPhase(cfg.tls_id, cfg.initial_phase)
         if cfg.initial_duration is not None:
@@ -123,7 +125,7 @@ class Simulation:
         return RunSummary(
             scenario=self.cfg.scenario,
             seed=self.cfg.seed,
-            sumo_version=self.cfg.sumo_version,
+            sumo_version=getattr(self, "_version", self.cfg.sumo_version),
             n_ticks=self._ticks,
             end_time=self._time,
             truncated=self._truncated,
