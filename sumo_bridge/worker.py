@@ -50,6 +50,7 @@ class Simulation:
         self._running = False
         self._truncated = False
         self._events: dict[str, object] = {}
+        self._version = cfg.sumo_version
 
     # -- lifecycle ---------------------------------------------------------------------------
 
@@ -125,7 +126,7 @@ class Simulation:
         return RunSummary(
             scenario=self.cfg.scenario,
             seed=self.cfg.seed,
-            sumo_version=getattr(self, "_version", self.cfg.sumo_version),
+            sumo_version=self._version,
             n_ticks=self._ticks,
             end_time=self._time,
             truncated=self._truncated,
