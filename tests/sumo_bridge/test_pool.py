@@ -134,7 +134,10 @@ def test_pool__max_time_cuts_the_run(paper):
 def test_run_batch__more_seeds_than_workers_and_deterministic(paper):
     with SumoPool(paper, workers=2, max_ticks=30) as pool:
         first = run_batch(paper, [3, 4, 5], _alternate, pool=pool)
-        again = run_batch(paper, [5, 4, 3], _alternate, pool=pool)  # other rows and processes
+        pids = set(pool.worker_pids())
+        with SumoPool(paper, workers=2, max_ticks=30) as other:  # fresh processes, other rows
+            again = run_batch(paper, [4, 5, 3], _alternate, pool=other)
+            assert pids.isdisjoint(other.worker_pids())
     assert [r.seed for r in first] == [3, 4, 5]
     for r in first:
         assert len(r.trace["time"]) == r.summary.n_ticks == 30
