@@ -58,7 +58,9 @@ def test_step__infers_plans_acts_and_traces(planner):
 def test_step__categorical_model_with_integer_observations():
     model, raw = random_categorical_model(np.random.default_rng(3), f=2, s=5, o=4, a=3)
     agent = ax.make_agent(ax.AgentConfig(planner="exhaustive", depth=2))
-    _, action, tr = agent.step(model, agent.init(model), jnp.array([1, 3]), jax.random.key(0))
+    _, action, tr = jax.jit(agent.step)(
+        model, agent.init(model), jnp.array([1, 3]), jax.random.key(0)
+    )
     for f, o in enumerate([1, 3]):
         with np.errstate(divide="ignore"):
             want = np_update(raw["initial"][f], np.log(raw["matrix"][f][o]))
@@ -104,7 +106,9 @@ def test_step__batched_equals_loop_and_compiles_once():
 def test_step__runs_in_float32():
     m32, _ = random_gaussian_model(np.random.default_rng(0), f=2, s=5, o=3, a=2, dtype=np.float32)
     agent = ax.make_agent(ax.AgentConfig(horizon=10))
-    state, _, tr = agent.step(m32, agent.init(m32), _OBS.astype(jnp.float32), jax.random.key(0))
+    state, _, tr = jax.jit(agent.step)(
+        m32, agent.init(m32), _OBS.astype(jnp.float32), jax.random.key(0)
+    )
     assert state.prior.dtype == jnp.float32 and tr.policy_efe.g.dtype == jnp.float32
     assert np.all(np.isfinite(tr.policy_efe.g))
 
