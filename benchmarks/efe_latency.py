@@ -338,8 +338,8 @@ def pymdp_categorical(depth: int, batch: int):
 # ---------------------------------------------------------------- timing
 
 
-def time_jax(fn: Callable, args: Sequence[Any], repeats: int) -> tuple[float, float]:
-    """(compile + first call seconds, median microseconds of ``repeats`` further calls)."""
+def time_jax(fn: Callable, args: Sequence[Any], repeats: int) -> tuple[float, tuple[float, float]]:
+    """(compile + first call s, (median, fastest) us of ``repeats`` further calls)."""
     import jax
 
     t0 = time.perf_counter()
@@ -350,16 +350,17 @@ def time_jax(fn: Callable, args: Sequence[Any], repeats: int) -> tuple[float, fl
         t0 = time.perf_counter()
         jax.block_until_ready(fn(*args))
         times.append(time.perf_counter() - t0)
-    return first, float(np.median(times)) * 1e6
+    return first, (float(np.median(times)) * 1e6, float(np.min(times)) * 1e6)
 
 
-def time_numpy(fn: Callable, args: Sequence[Any], repeats: int) -> float:
+def time_numpy(fn: Callable, args: Sequence[Any], repeats: int) -> tuple[float, float]:
+    """(median, fastest) microseconds of ``repeats`` calls."""
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn(*args)
         times.append(time.perf_counter() - t0)
-    return float(np.median(times)) * 1e6
+    return float(np.median(times)) * 1e6, float(np.min(times)) * 1e6
 
 
 def machine_info() -> dict[str, Any]:
@@ -397,12 +398,16 @@ def compute_ratios(cases: list[dict[str, Any]]) -> list[dict[str, Any]]:
         if ours is None or base is None:
             continue
         speedup = base["us_per_decision"] / ours["us_per_decision"]
+        fastest = None
+        if "us_per_decision_min" in base and "us_per_decision_min" in ours:
+            fastest = base["us_per_decision_min"] / ours["us_per_decision_min"]
         out.append(
             {
                 "name": name,
                 "baseline": base_impl,
                 "batch": batch,
                 "speedup": speedup,
+                "speedup_fastest": fastest,
                 "target": target,
                 "met": bool(speedup >= target),
             }
@@ -431,10 +436,11 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
         impl: str,
         name: str,
         batch: int,
-        us: float,
+        stats: tuple[float, float],
         compile_s: float | None = None,
         variant: str | None = None,
     ):
+        us, us_min = stats
         cases.append(
             {
                 "impl": impl,
@@ -442,6 +448,8 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
                 "batch": batch,
                 "us_per_call": us,
                 "us_per_decision": us / batch,
+                "us_per_call_min": us_min,
+                "us_per_decision_min": us_min / batch,
                 "compile_s": compile_s,
                 "variant": variant,
             }
@@ -449,8 +457,8 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
         extra = "" if compile_s is None else f"  (first call incl. compile {compile_s:.2f} s)"
         extra += "" if variant is None else f" [{variant}]"
         log(
-            f"{impl:>7} {name:<26} batch {batch:>4}: {us:12.1f} us/call "
-            f"{us / batch:10.2f} us/decision{extra}"
+            f"{impl:>7} {name:<26} batch {batch:>4}: median {us:12.1f} us/call "
+            f"{us / batch:10.2f} us/decision (fastest {us_min / batch:10.2f}){extra}"
         )
 
     rng = np.random.default_rng(0)
@@ -523,7 +531,8 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
         status = "met" if r["met"] else "NOT met"
         log(
             f"ratio {r['name']} vs {r['baseline']} at batch {r['batch']}: "
-            f"{r['speedup']:.1f}x (target {r['target']:.0f}x, {status})"
+            f"{r['speedup']:.1f}x on medians, {r['speedup_fastest']:.1f}x on fastest repeats "
+            f"(target {r['target']:.0f}x on medians, {status})"
         )
     return {"machine": machine, "cases": cases, "ratios": ratios}
 

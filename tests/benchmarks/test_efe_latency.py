@@ -23,6 +23,7 @@ def test_quick_run__writes_the_documented_json(tmp_path):
         assert isinstance(c["name"], str) and isinstance(c["batch"], int)
         assert c["us_per_call"] > 0
         assert c["us_per_decision"] == pytest.approx(c["us_per_call"] / c["batch"])
+        assert 0 < c["us_per_call_min"] <= c["us_per_call"]
     names = {(c["impl"], c["name"]) for c in result["cases"]}
     # cases that time the same computation in different implementations share a name
     assert ("numpy", "aif_decision_reference") in names
@@ -42,6 +43,7 @@ def test_quick_run__writes_the_documented_json(tmp_path):
     )
     assert r["speedup"] == pytest.approx(want)
     assert r["met"] == (r["speedup"] >= r["target"])
+    assert r["speedup_fastest"] > 0
 
 
 def test_compute_ratios__uses_the_batch1_numpy_cost_per_decision():
