@@ -15,7 +15,9 @@ rollout of H = 500 with gamma = 0.99 for each first action, float64. Cases, all 
 - ``categorical_step_depth{1,3}``: infer states + plan (exhaustive policies of depth 1 and 3) +
   select an action on a categorical model of equal size (2 x 6 states, 6 outcomes per factor,
   2 joint actions), in aifjax (``Agent.step``) and pymdp 1.0 (``infer_states`` +
-  ``infer_policies`` + ``sample_action``), at batch 1 and 400.
+  ``infer_policies`` + ``sample_action``), at batch 1 and 400. Both return what pymdp's step
+  returns (the action and every policy's EFE; aifjax also the carried prior);
+  ``..._full_trace`` times aifjax returning its whole ``AgentTrace`` (aifjax only).
 
 Compile time is reported apart; each figure is the median of repeated calls with
 ``block_until_ready``. Ratios against the baselines are computed from this one run.
@@ -299,8 +301,15 @@ def aifjax_categorical(depth: int, how: str = "dot"):
     agent = ax.make_agent(
         ax.AgentConfig(planner="exhaustive", depth=depth, gamma=1.0, lam=1.0, contract=how)
     )
-    step = jax.jit(jax.vmap(agent.step, in_axes=(None, 0, 0, 0)))
-    return model, agent, step
+    full = jax.jit(jax.vmap(agent.step, in_axes=(None, 0, 0, 0)))
+
+    def matched(model, state, obs, key):
+        # the outputs pymdp's step returns (action, policy EFE), plus the new state; XLA drops
+        # the parts of the trace nobody reads
+        new_state, action, trace = agent.step(model, state, obs, key)
+        return new_state, action, trace.policy_efe.g
+
+    return model, agent, jax.jit(jax.vmap(matched, in_axes=(None, 0, 0, 0))), full
 
 
 def pymdp_categorical(depth: int, batch: int):
@@ -512,7 +521,7 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
         name = f"categorical_step_depth{depth}"
         for batch in pymdp_batches:
             how = variant(batch)
-            model, agent, step = aifjax_categorical(depth, how)
+            model, agent, step, full = aifjax_categorical(depth, how)
             state = jax.tree.map(
                 lambda x, n=batch: jnp.broadcast_to(x, (n, *x.shape)), agent.init(model)
             )
@@ -520,6 +529,8 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
             keys = jax.random.split(jax.random.key(0), batch)
             c, us = time_jax(step, (model, state, o, keys), repeats)
             add("aifjax", name, batch, us, c, how)
+            c, us = time_jax(full, (model, state, o, keys), repeats)
+            add("aifjax", name + "_full_trace", batch, us, c, how)
             if have_pymdp:
                 pagent, pstep = pymdp_categorical(depth, batch)
                 pobs = [o[:, f : f + 1] for f in range(2)]
