@@ -89,9 +89,9 @@ class RolloutConfig:
 
 
 def _take(tree: PyTree, onehot: Array) -> PyTree:
-    # Select slice a of every (A, ...) leaf as a one-hot weighted sum: it fuses with the
-    # element-wise work around it, where a dynamic gather would not (and is exact: 0 * x = 0 for
-    # finite x; leaves must be finite).
+    # Select slice a of every (A, ...) leaf as a one-hot masked sum: it fuses with the
+    # element-wise work around it, where a dynamic gather would not. Exact, also for -inf leaves
+    # (the mask selects, it does not multiply).
     def pick(x: Array) -> Array:
         mask = onehot.reshape(onehot.shape + (1,) * (x.ndim - 1))
         return jnp.sum(jnp.where(mask, x, jnp.zeros((), x.dtype)), axis=0)
