@@ -317,6 +317,7 @@ def parse_args(argv: Sequence[str] | None) -> tuple[SweepConfig, argparse.Namesp
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    jax.config.update("jax_enable_x64", True)  # before any model is built (aif_reference: SPEC 6.2)
     try:
         cfg, args = parse_args(argv)
         hashes = validate(cfg)
