@@ -26,6 +26,9 @@ from sumo_bridge import wire
 from sumo_bridge._libsumo import libsumo
 from sumo_bridge.types import LEAVE_LIGHT, RunConfig, RunSummary, TickRecord
 
+# libsumo's simulationStep wraps the C++ step with TraCI step-listener bookkeeping (~2 us a step);
+# the bridge registers no listeners, so both its loop and the bare baseline call the step itself.
+_STEP = getattr(libsumo, "_libsumo_step", libsumo.simulationStep)
 HEAVY_TYPES = {"bus": 2, "truck": 1}  # vehicle type id -> class code (0 = other)
 
 
@@ -104,7 +107,7 @@ class Simulation:
     def run_to_end(self) -> int:
         """Step with the light untouched until the network is empty (bare baseline); steps."""
         steps = 0
-        step, expected = libsumo.simulationStep, libsumo.simulation.getMinExpectedNumber
+        step, expected = _STEP, libsumo.simulation.getMinExpectedNumber
         while expected() > 0:
             step()
             steps += 1
@@ -151,7 +154,7 @@ class Simulation:
         if cfg.max_ticks is not None and self._ticks >= cfg.max_ticks:
             self._truncated = True
             return None
-        step, expected = libsumo.simulationStep, libsumo.simulation.getMinExpectedNumber
+        step, expected = _STEP, libsumo.simulation.getMinExpectedNumber
         get_time = libsumo.simulation.getTime
         dist = cfg.disturbances
         max_time = cfg.max_time
