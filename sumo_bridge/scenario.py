@@ -122,7 +122,7 @@ class Demand:
 
 
 @dataclass(frozen=True)
-class Simulation:
+class SimulationOptions:
     begin: float = 0.0
     end: float = 3600.0
     time_to_teleport: float = -1.0
@@ -152,7 +152,7 @@ class Scenario:
     network: GeneratedNetwork | NetworkFiles
     signal: Signal
     directions: tuple[tuple[str, ...], tuple[str, ...]]  # incoming edges of (NS, EW)
-    simulation: Simulation = field(default_factory=Simulation)
+    simulation: SimulationOptions = field(default_factory=SimulationOptions)
     disturbances: Disturbances = field(default_factory=Disturbances)
     vtypes: tuple[VType, ...] = ()
     demand: Demand | None = None
@@ -413,7 +413,7 @@ def parse_scenario(table: dict, source: str = "<scenario>") -> Scenario:
             if e not in edge_ids:
                 raise ctx.fail("directions", f"unknown edge {e!r}")
     sim_t = ctx.get(table, "simulation", "", dict, {})
-    simulation = Simulation(
+    simulation = SimulationOptions(
         begin=ctx.get(sim_t, "begin", "simulation", float, 0.0),
         end=ctx.get(sim_t, "end", "simulation", float, 3600.0),
         time_to_teleport=ctx.get(sim_t, "time_to_teleport", "simulation", float, -1.0),
