@@ -1,6 +1,6 @@
 """THE fidelity check: replay the published AIF decisions open-loop through the pool.
 
-The logged `phase` column of ../shared/reference/published/traces_aif_s1.csv (every_tick policy:
+The logged `phase` column of ../shared/reference/published/traces_aif_s{1,2}.csv (every_tick policy:
 setPhase at every decision) is fed to a pool run of the reference network with the same seed; the
 measured columns must equal the logged ones at every tick and the run must have as many ticks as
 the published summary says.
@@ -16,9 +16,9 @@ from sumo_bridge import SumoPool, load_scenario
 SEEDS = (1, 2)  # 363 and 364 ticks: rows of different lengths in one batch
 
 
-def _published(reference_dir):
+def _published(reference_dir, scenario=1):
     rows: dict[int, list[dict]] = {s: [] for s in SEEDS}
-    with open(reference_dir / "published" / "traces_aif_s1.csv") as f:
+    with open(reference_dir / "published" / f"traces_aif_s{scenario}.csv") as f:
         for r in csv.DictReader(f):
             if int(r["seed"]) in rows:
                 rows[int(r["seed"])].append(r)
@@ -26,7 +26,7 @@ def _published(reference_dir):
         n_ticks = {
             int(r["seed"]): int(r["n_ticks"])
             for r in csv.DictReader(f)
-            if r["scenario"] == "1" and int(r["seed"]) in rows
+            if r["scenario"] == str(scenario) and int(r["seed"]) in rows
         }
     return rows, n_ticks
 
@@ -51,10 +51,14 @@ def _replay(scenario, rows, measure_mode):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("measure_mode", ["ordered", "edge"])
-def test_replay__published_aif_trace_reproduced(reference_dir, measure_mode):
-    rows, n_ticks = _published(reference_dir)
-    recorded, summaries, masks_ok = _replay(load_scenario("reference"), rows, measure_mode)
+@pytest.mark.parametrize(
+    ("scenario", "measure_mode"), [(1, "ordered"), (1, "edge"), (2, "ordered")]
+)
+def test_replay__published_aif_trace_reproduced(reference_dir, scenario, measure_mode):
+    # S2 adds occlusion only, a sensor effect: the SUMO side is the same as in S1
+    rows, n_ticks = _published(reference_dir, scenario)
+    sc = load_scenario("reference", f"S{scenario}")
+    recorded, summaries, masks_ok = _replay(sc, rows, measure_mode)
     assert masks_ok
     for s, summary in zip(SEEDS, summaries, strict=True):
         pub, ours = rows[s], recorded[s]
