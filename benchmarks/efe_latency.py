@@ -429,8 +429,8 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
     import jax.numpy as jnp
 
     horizon = 20 if quick else HORIZON
-    batches = (1, 8) if quick else (1, 8, 64, 512)
-    pymdp_batches = (1, 4) if quick else (1, 400)
+    batches = (1, 2) if quick else (1, 8, 64, 512)
+    pymdp_batches = (1, 2) if quick else (1, 400)
     repeats = 3 if quick else 50
     np_repeats = 1 if quick else 5
 
@@ -529,8 +529,9 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
             keys = jax.random.split(jax.random.key(0), batch)
             c, us = time_jax(step, (model, state, o, keys), repeats)
             add("aifjax", name, batch, us, c, how)
-            c, us = time_jax(full, (model, state, o, keys), repeats)
-            add("aifjax", name + "_full_trace", batch, us, c, how)
+            if not quick:
+                c, us = time_jax(full, (model, state, o, keys), repeats)
+                add("aifjax", name + "_full_trace", batch, us, c, how)
             if have_pymdp:
                 pagent, pstep = pymdp_categorical(depth, batch)
                 pobs = [o[:, f : f + 1] for f in range(2)]

@@ -31,7 +31,7 @@ def test_quick_run__writes_the_documented_json(tmp_path):
     for depth in (1, 3):
         assert ("aifjax", f"categorical_step_depth{depth}") in names
         assert ("pymdp", f"categorical_step_depth{depth}") in names
-    # quick mode runs batches 1 and 8 / 1 and 4: the batch-1 ratios are computed
+    # quick mode runs batches 1 and 2: the batch-1 ratios are computed
     ratios = {(r["name"], r["baseline"], r["batch"]): r for r in result["ratios"]}
     assert ("aif_decision_reference", "numpy", 1) in ratios
     assert ("categorical_step_depth3", "pymdp", 1) in ratios
