@@ -106,18 +106,26 @@ def greedy_rollout(
     belief: PyTree,
     aux: PyTree,
     first_action: Array,
+    discounts: Array | None = None,
 ) -> Rollout:
     """Score ``first_action`` followed by a greedy continuation, as a ``lax.scan`` of length H.
 
     At each step t: s = score_fn(params, b_t, aux_t); the applied action a_t is ``first_action``
     at t = 0 and the greedy choice after (see ``RolloutConfig.lagged``); G += gamma^t s.g[a_t];
     components accumulate the same way; b_{t+1} = s.next_belief[a_t], aux_{t+1} = s.next_aux[a_t].
+    ``discounts`` (H,) replaces gamma^t where the discount is a traced model leaf.
     """
     first_action = jnp.asarray(first_action, dtype=jnp.int32)
     probe = jax.eval_shape(score_fn, params, belief, aux)
     dtype = probe.g.dtype
-    # gamma ** t in float64 numpy, as the published implementation computes it.
-    discounts = jnp.asarray(float(config.gamma) ** np.arange(config.horizon), dtype=dtype)
+    if discounts is None:
+        # gamma ** t in float64 numpy, as the published implementation computes it.
+        discounts = jnp.asarray(float(config.gamma) ** np.arange(config.horizon), dtype=dtype)
+    elif jnp.shape(discounts) != (config.horizon,):
+        raise ValueError(
+            f"discounts must have shape ({config.horizon},) (the horizon), "
+            f"got {jnp.shape(discounts)}"
+        )
     steps = jnp.arange(config.horizon, dtype=jnp.int32)
     # g and every component leaf are accumulated as one packed (N,) vector: one fused
     # multiply-add per step instead of one per leaf.
@@ -162,10 +170,15 @@ def greedy_efe(
     belief: PyTree,
     aux: PyTree,
     num_actions: int,
+    discounts: Array | None = None,
 ) -> Rollout:
     """``greedy_rollout`` for every first action 0..A-1; every leaf gains a leading (A,) axis."""
     firsts = jnp.arange(num_actions, dtype=jnp.int32)
-    run = jax.vmap(lambda a: greedy_rollout(score_fn, config, params, belief, aux, a), in_axes=0)
+
+    def one(a: Array) -> Rollout:
+        return greedy_rollout(score_fn, config, params, belief, aux, a, discounts)
+
+    run = jax.vmap(one, in_axes=0)
     return run(firsts)
 
 

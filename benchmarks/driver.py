@@ -55,12 +55,21 @@ def measurement_of(batch: TickBatch) -> Measurement:
     )
 
 
+def tick_keys(root: jax.Array, tick: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(sensor key, controller key) of decision `tick` of the run whose root key is `root`.
+
+    The sensor key depends on (seed, tick) alone, so every controller (and DQN training) sees the
+    same noise draws for the same seed and traffic."""
+    sensor_key, controller_key = jax.random.split(tick_key(root, tick))
+    return sensor_key, controller_key
+
+
 @functools.lru_cache(maxsize=32)
 def _decide_fn(controller: Controller, sensor: SensorConfig):
     """jit(vmap(sensor + controller.step)) for one controller and sensor configuration."""
 
     def one(params, state, meas, root, tick):
-        sensor_key, controller_key = jax.random.split(tick_key(root, tick))
+        sensor_key, controller_key = tick_keys(root, tick)
         obs = observe(sensor_key, meas, sensor)
         new_state, action, trace = controller.step(params, state, obs, controller_key)
         return new_state, action, trace, obs

@@ -48,8 +48,9 @@ import numpy as np
 from aifjax.traffic import dqn
 from aifjax.traffic.controller import Controller, get_controller
 from aifjax.traffic.rule_based import RuleBasedParams
-from aifjax.traffic.sensor import SensorConfig, observe, tick_key
+from aifjax.traffic.sensor import SensorConfig, observe
 from aifjax.traffic.types import Measurement
+from benchmarks.driver import measurement_of, run_chunk, tick_keys
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_CONFIG = REPO_ROOT / "configs" / "models" / "dqn.toml"
@@ -226,23 +227,11 @@ def write_curve_png(path: Path, rows: Sequence[dict[str, Any]], title: str) -> N
 # One lockstep tick of training (jitted): sensor channel, input vector, reward, train_tick
 
 
-def _measurement(batch: Any) -> Measurement:
-    return Measurement(
-        time=jnp.asarray(batch.time),
-        count=jnp.asarray(batch.count),
-        heavy=jnp.asarray(batch.heavy),
-        bus=jnp.asarray(batch.bus),
-        co2=jnp.asarray(batch.co2),
-        idle=jnp.asarray(batch.idle),
-        weather=jnp.asarray(batch.weather),
-    )
-
-
 @functools.partial(jax.jit, static_argnums=0)
 def _observe_batch(sensor: SensorConfig, seed_keys: jax.Array, ticks: jax.Array, meas: Measurement):
     """(W,) observations through the keyed sensor channel (SPEC 3), keyed exactly as in
-    benchmarks.driver: the first half of split(tick_key(jax.random.key(seed), tick))."""
-    keys = jax.vmap(lambda root, t: jax.random.split(tick_key(root, t))[0])(seed_keys, ticks)
+    benchmarks.driver (`tick_keys`)."""
+    keys = jax.vmap(lambda root, t: tick_keys(root, t)[0])(seed_keys, ticks)
     return jax.vmap(functools.partial(observe, cfg=sensor))(keys, meas)
 
 
@@ -467,7 +456,7 @@ def _run_chunk(
         active = batch.valid.copy()
         learner, out = _train_step(
             cfg, sensor, jax.random.fold_in(chunk_key, tick), learner, seed_keys,
-            jnp.asarray(batch.tick), _measurement(batch), jnp.asarray(active), eps,
+            jnp.asarray(batch.tick), measurement_of(batch), jnp.asarray(active), eps,
         )  # fmt: skip
         stored = np.asarray(out.stored)
         reward_sum += np.where(stored, np.asarray(out.reward), 0.0)
@@ -500,7 +489,6 @@ def run_controller(
 ) -> list[dict[str, Any]]:
     """Run `controller` on `seeds` through the sweep's lockstep driver (same keyed noise as the
     sweep); per seed the SPEC 4 metrics plus `truncated`."""
-    from benchmarks.driver import run_chunk
 
     results: list[dict[str, Any]] = []
     for c in range(0, len(seeds), pool.workers):

@@ -26,6 +26,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+import aifjax as ax
 from aifjax.traffic.controller import Controller
 from aifjax.traffic.model import TrafficModel, gaussian_log_pdf, log_preference, transitions
 from aifjax.traffic.model import observation_matrix as _observation_matrix
@@ -85,14 +86,19 @@ def one_step(
     return -pv - lam * kl, g, pv, kl
 
 
-class _Carry(NamedTuple):
-    belief: Array
-    comparison: Array
-    action: Array
-    weights: Array
-    G: Array
-    pv: Array
-    kl: Array
+def score_fn(params: tuple[Array, Array, Array, Array], belief: Array, aux: tuple[Array, Array]):
+    """SPEC 6.2 step 3 as an `aifjax.ScoreFn`: params = (l, trans, count_means, lam), belief = b,
+    aux = (q, w); the next step's b = q = normalise(g^a) and w = (b_NS . MEANS[:, 0], ...)."""
+    l, trans, count_means, lam = params
+    comparison, weights = aux
+    e, g, pv, kl = one_step(belief, comparison, weights, l, trans, lam)
+    nxt = g / jnp.sum(g, axis=2, keepdims=True)  # (A, D, S)
+    return ax.OneStep(
+        g=e,
+        components=ax.EFEComponents(pv=pv, ev=kl, g=e),
+        next_belief=nxt,
+        next_aux=(nxt, nxt @ count_means),
+    )
 
 
 def rollout(
@@ -100,35 +106,14 @@ def rollout(
     posterior: Array,
     prior: Array,
     weights: Array,
-    first_action: Array,
     horizon: int,
-) -> tuple[Array, Array, Array]:
-    """SPEC 6.2 step 4: (G, discounted PV sum, discounted KL sum) of the greedy rollout."""
-    l = reference_preference(model)
-    trans = transitions(model)
-    count_means = model.means[:, 0]
-
-    def body(carry: _Carry, t: Array) -> tuple[_Carry, None]:
-        e, g, pv, kl = one_step(carry.belief, carry.comparison, carry.weights, l, trans, model.lam)
-        disc = model.gamma**t
-        a = carry.action
-        nxt = g[a]
-        nxt = nxt / jnp.sum(nxt, axis=1, keepdims=True)
-        greedy = jnp.where(e[0] <= e[1], ACTION_NS_GREEN, ACTION_EW_GREEN).astype(jnp.int32)
-        return _Carry(
-            belief=nxt,
-            comparison=nxt,
-            action=greedy,
-            weights=nxt @ count_means,
-            G=carry.G + disc * e[a],
-            pv=carry.pv + disc * pv[a],
-            kl=carry.kl + disc * kl[a],
-        ), None
-
-    zero = jnp.zeros((), posterior.dtype)
-    init = _Carry(posterior, prior, jnp.asarray(first_action, jnp.int32), weights, zero, zero, zero)
-    out, _ = jax.lax.scan(body, init, jnp.arange(horizon))
-    return out.G, out.pv, out.kl
+) -> ax.Rollout:
+    """SPEC 6.2 step 4 for both first actions, on the core's greedy rollout: the applied action
+    after the first is the argmin of the previous step's scores (``lagged``), ties to NS."""
+    params = (reference_preference(model), transitions(model), model.means[:, 0], model.lam)
+    cfg = ax.RolloutConfig(horizon=horizon, lagged=True)
+    discounts = model.gamma ** jnp.arange(horizon)  # gamma is a model leaf, not structure
+    return ax.greedy_efe(score_fn, cfg, params, posterior, (prior, weights), 2, discounts)
 
 
 def posterior(model: TrafficModel, prior: Array, obs: Observation) -> Array:
@@ -169,10 +154,8 @@ def make_aif_reference(horizon: int = 500) -> Controller:
             )
         r = posterior(params, state.prior, obs)
         weights = jnp.asarray(obs.count).astype(r.dtype)
-        actions = jnp.arange(2, dtype=jnp.int32)
-        G, pv, kl = jax.vmap(lambda a: rollout(params, r, state.prior, weights, a, horizon))(
-            actions
-        )
+        out = rollout(params, r, state.prior, weights, horizon)
+        G, pv, kl = out.g, out.components.pv, out.components.ev
         action = jnp.where(G[0] <= G[1], ACTION_NS_GREEN, ACTION_EW_GREEN).astype(jnp.int32)
         trans = transitions(params)
         l = reference_preference(params)
