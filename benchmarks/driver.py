@@ -88,20 +88,31 @@ def _decide_fn(controller: Controller, sensor: SensorConfig):
     return jax.jit(decide)
 
 
-def _flatten_trace(trace: Any) -> dict[str, np.ndarray]:
-    """Trace pytree with leading B -> columns `trace_<field>[_<i>...]`, each (B,)."""
+def _columns(name: str, arr: np.ndarray) -> dict[str, np.ndarray]:
+    """(T, ...) -> columns over T: `name` for scalars, `name_<i>[_<j>...]` per element else."""
+    if arr.ndim == 1:
+        return {name: arr}
+    flat = arr.reshape(arr.shape[0], -1)
+    return {
+        f"{name}_" + "_".join(map(str, idx)): flat[:, j]
+        for j, idx in enumerate(np.ndindex(*arr.shape[1:]))
+    }
+
+
+def _tick_columns(per_tick: list[dict[str, np.ndarray]], row: int) -> dict[str, np.ndarray]:
+    """The valid ticks of batch row `row` as columns (T_row,), from per-tick (B, ...) arrays."""
+    if not per_tick:
+        return {}
+    valid = np.array([t["valid"][row] for t in per_tick])
     out: dict[str, np.ndarray] = {}
-    fields = getattr(trace, "_fields", None)
-    leaves = [getattr(trace, f) for f in fields] if fields else []
-    for name, leaf in zip(fields or (), leaves, strict=True):
-        arr = np.asarray(leaf)
-        flat = arr.reshape(arr.shape[0], -1)
-        if arr.ndim == 1:
-            out[f"trace_{name}"] = arr
+    for key in per_tick[0]:
+        if key == "valid":
             continue
-        idx = np.ndindex(*arr.shape[1:])
-        for j, i in enumerate(idx):
-            out[f"trace_{name}_" + "_".join(map(str, i))] = flat[:, j]
+        arr = np.stack([t[key][row] for t in per_tick])[valid]
+        if key in ("count", "heavy", "bus", "idle", "co2", "observed"):
+            out[f"{key}_ns"], out[f"{key}_ew"] = arr[:, 0], arr[:, 1]
+        else:
+            out.update(_columns(key, arr))
     return out
 
 
@@ -127,43 +138,35 @@ def run_chunk(
         initial_duration=INITIAL_DURATION_S.get(controller.name),
     )
     logged = np.full(w, controller.initial_action, dtype=np.int32)
-    rows: list[list[dict[str, Any]]] = [[] for _ in seeds]
+    per_tick: list[dict[str, np.ndarray]] = []  # whole-batch arrays; split per row at the end
     while not batch.done.all():
         valid = batch.valid.copy()
         state, action, trace, obs = decide(
             params, state, measurement_of(batch), roots, jnp.asarray(batch.tick), valid
         )
-        action = np.asarray(action, dtype=np.int32)
+        action, trace, observed = jax.device_get((action, trace, obs.count))
+        action = action.astype(np.int32)
         if controller.light_policy == "every_tick":
             set_mask = valid
         else:
             set_mask = valid & (action != logged)
         logged = np.where(valid, action, logged)
-        trace_cols = _flatten_trace(trace)
-        observed = np.asarray(obs.count)
-        for r in range(len(seeds)):
-            if not valid[r]:
-                continue
-            rec: dict[str, Any] = {"tick": int(batch.tick[r])}
-            for f in TICK_FIELDS:
-                v = getattr(batch, f)[r]
-                if np.ndim(v) == 1:
-                    rec[f"{f}_ns"], rec[f"{f}_ew"] = v[0], v[1]
-                else:
-                    rec[f] = v
-            rec["observed_ns"], rec["observed_ew"] = observed[r, 0], observed[r, 1]
-            rec["action"] = int(action[r])
-            rec["phase"] = 2 * int(action[r])  # SPEC 6.2 codes: 0 NS green, 2 EW green
-            rec["light_set"] = bool(set_mask[r])
-            rec.update({k: v[r] for k, v in trace_cols.items()})
-            rows[r].append(rec)
+        record = {f: getattr(batch, f) for f in ("tick", *TICK_FIELDS)}
+        record.update(
+            valid=valid,
+            observed=observed,
+            action=action,
+            phase=2 * action,  # SPEC 6.2 codes: 0 NS green, 2 EW green
+            light_set=set_mask,
+        )
+        record.update({f"trace_{k}": v for k, v in trace._asdict().items()})
+        per_tick.append(record)
         batch = pool.tick(action_phases(pool.scenario, action, set_mask))
     outputs = []
     for r, summary in enumerate(pool.summaries()[: len(seeds)]):
-        columns = rows[r][0].keys() if rows[r] else ()
-        ticks = {k: np.asarray([rec[k] for rec in rows[r]]) for k in columns}
+        ticks = _tick_columns(per_tick, r)
         metrics: dict[str, float] = {}
-        if not summary.failed and rows[r]:
+        if not summary.failed and len(ticks.get("tick", ())):
             metrics = run_metrics(
                 idle=np.stack([ticks["idle_ns"], ticks["idle_ew"]], axis=1),
                 co2=np.stack([ticks["co2_ns"], ticks["co2_ew"]], axis=1),
