@@ -19,10 +19,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from aifjax.traffic.controller import Controller
-from aifjax.traffic.sensor import SensorConfig, observe, tick_key
+from aifjax.traffic.sensor import SensorConfig, observe, tick_keys
 from aifjax.traffic.types import Measurement
+from benchmarks.common import PHASE_OF_ACTION
 from benchmarks.metrics import run_metrics
 from sumo_bridge.pool import SumoPool, action_phases
+from sumo_bridge.scenario import Scenario
 from sumo_bridge.types import RunFailure, RunSummary, TickBatch
 
 # SPEC 5: the published rule-based runner starts the EW green with 10 s left; the others set the
@@ -55,13 +57,9 @@ def measurement_of(batch: TickBatch) -> Measurement:
     )
 
 
-def tick_keys(root: jax.Array, tick: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """(sensor key, controller key) of decision `tick` of the run whose root key is `root`.
-
-    The sensor key depends on (seed, tick) alone, so every controller (and DQN training) sees the
-    same noise draws for the same seed and traffic."""
-    sensor_key, controller_key = jax.random.split(tick_key(root, tick))
-    return sensor_key, controller_key
+def sensor_for(scenario: Scenario) -> SensorConfig:
+    """SPEC 3 sensor constants with the scenario's occlusion toggle (weather comes per tick)."""
+    return SensorConfig(occlusion=bool(scenario.disturbances.occlusion))
 
 
 @functools.lru_cache(maxsize=32)
@@ -156,7 +154,7 @@ def run_chunk(
             valid=valid,
             observed=observed,
             action=action,
-            phase=2 * action,  # SPEC 6.2 codes: 0 NS green, 2 EW green
+            phase=np.asarray(PHASE_OF_ACTION, np.int32)[action],  # SPEC 6.2 codes
             light_set=set_mask,
         )
         record.update({f"trace_{k}": v for k, v in trace._asdict().items()})

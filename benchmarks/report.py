@@ -12,6 +12,7 @@ import pandas as pd
 
 from benchmarks.metrics import METRIC_NAMES
 from benchmarks.stats import paired_comparison
+from benchmarks.store import atomic_write
 from benchmarks.sweep_config import REPO_ROOT
 
 PUBLISHED = REPO_ROOT / "configs" / "published_results.toml"
@@ -160,6 +161,11 @@ def _plt():
     return plt
 
 
+def _save_png(fig, path: Path) -> None:
+    atomic_write(path, lambda t: fig.savefig(t, dpi=110, format="png"))
+    _plt().close(fig)
+
+
 def figure_bars(runs: pd.DataFrame, path: Path) -> None:
     plt = _plt()
     ok = runs[runs["status"] == "ok"].copy()
@@ -183,8 +189,7 @@ def figure_bars(runs: pd.DataFrame, path: Path) -> None:
     axes[0].legend(fontsize=8)
     fig.suptitle("Mean ± 1 std over seeds")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save_png(fig, path)
 
 
 def _cumulative(ticks: pd.DataFrame, value: str) -> pd.DataFrame:
@@ -232,21 +237,19 @@ def write_figures(runs: pd.DataFrame, ticks: pd.DataFrame, out: Path) -> list[st
     fig, ax = plt.subplots(figsize=(7, 4))
     figure_cumulative(ticks, 4, "idle_total", "cumulative idle (s)", ax, window=ACCIDENT_WINDOW)
     fig.tight_layout()
-    fig.savefig(out / "fig_s4_cumulative_idle.png", dpi=110)
-    plt.close(fig)
+    _save_png(fig, out / "fig_s4_cumulative_idle.png")
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for ax, s in zip(axes, (2, 4), strict=True):
         figure_cumulative(ticks, s, "switch", "cumulative switches", ax)
     fig.tight_layout()
-    fig.savefig(out / "fig_cumulative_switches.png", dpi=110)
-    plt.close(fig)
+    _save_png(fig, out / "fig_cumulative_switches.png")
     return [*names, "fig_s4_cumulative_idle.png", "fig_cumulative_switches.png"]
 
 
 def write_report(runs: pd.DataFrame, ticks: pd.DataFrame, out: Path, cfg: Any) -> Path:
     out = Path(out)
     summary = summarise(runs) if len(runs) else pd.DataFrame()
-    summary.to_csv(out / "summary.csv", index=False)
+    atomic_write(out / "summary.csv", lambda t: summary.to_csv(t, index=False))
     figures = write_figures(runs, ticks, out) if len(runs) else []
     failed = runs[runs["status"] != "ok"] if len(runs) else runs
     versions = ", ".join(sorted(runs["sumo_version"].astype(str).unique())) if len(runs) else "-"
@@ -278,11 +281,15 @@ def write_report(runs: pd.DataFrame, ticks: pd.DataFrame, out: Path, cfg: Any) -
         "",
         *[f"![{f}]({f})" for f in figures],
     ]
+    truncated = runs[runs["truncated"].fillna(False).astype(bool)] if "truncated" in runs else []
+    if len(truncated):
+        parts += ["", f"## Truncated runs (cut at t = {cfg.max_time:.0f} s, network not empty)", ""]
+        parts += [f"- S{r.scenario} {r.controller} seed {r.seed}" for r in truncated.itertuples()]
     if len(failed):
         parts += ["", "## Failed runs", ""]
         parts += [
             f"- S{r.scenario} {r.controller} seed {r.seed}: {r.error}" for r in failed.itertuples()
         ]
     path = out / "report.md"
-    path.write_text("\n".join(parts) + "\n")
+    atomic_write(path, lambda t: Path(t).write_text("\n".join(parts) + "\n"))
     return path

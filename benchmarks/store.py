@@ -23,12 +23,18 @@ def run_key(scenario: int, controller: str, seed: int, config_hash: str) -> str:
     return f"S{scenario}__{controller}__seed{seed}__{config_hash}"
 
 
-def _atomic_write(path: Path, write) -> None:
+def atomic_write(path: str | Path, write) -> None:
+    """`write(tmp_path)` into a temporary file beside `path`, fsync, then `os.replace` it, so
+    readers never see a partial file (an interrupted write leaves the old one)."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
         write(tmp)
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -61,10 +67,14 @@ class RunStore:
         return done
 
     def write(self, key: str, row: dict[str, Any], ticks: pd.DataFrame | None) -> None:
-        if ticks is not None:
-            _atomic_write(self.ticks_dir / f"{key}.parquet", lambda t: ticks.to_parquet(t))
+        """A run's ticks (only for a successful run) then its row; a failed run leaves no ticks."""
+        ticks_path = self.ticks_dir / f"{key}.parquet"
+        if ticks is not None and row.get("status") == "ok":
+            atomic_write(ticks_path, lambda t: ticks.to_parquet(t))
+        else:
+            ticks_path.unlink(missing_ok=True)
         text = json.dumps({k: _json_safe(v) for k, v in row.items()}, indent=1, sort_keys=True)
-        _atomic_write(self.runs_dir / f"{key}.json", lambda t: Path(t).write_text(text))
+        atomic_write(self.runs_dir / f"{key}.json", lambda t: Path(t).write_text(text))
 
     def load_runs(self, keys: Iterable[str] | None = None) -> pd.DataFrame:
         paths = sorted(self.runs_dir.glob("*.json")) if self.runs_dir.is_dir() else []

@@ -12,7 +12,9 @@ are written (benchmarks.report). All configuration is validated before any simul
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
+import hashlib
 import json
 import os
 import platform
@@ -29,10 +31,9 @@ import numpy as np
 import pandas as pd
 
 from aifjax.traffic.controller import CONTROLLERS, Controller, get_controller
-from aifjax.traffic.sensor import SensorConfig
 from benchmarks.common import controller_and_params
-from benchmarks.driver import RunOutput, run_chunk
-from benchmarks.store import RunStore, run_key
+from benchmarks.driver import RunOutput, run_chunk, sensor_for
+from benchmarks.store import RunStore, atomic_write, run_key
 from benchmarks.sweep_config import (
     REPO_ROOT,
     SweepConfig,
@@ -42,8 +43,9 @@ from benchmarks.sweep_config import (
     parse_seeds,
     resolve_path,
 )
+from sumo_bridge.generate import sumo_version
 from sumo_bridge.pool import SumoPool
-from sumo_bridge.scenario import Scenario, load_scenario, parse_scenario
+from sumo_bridge.scenario import NetworkFiles, Scenario, load_scenario, parse_scenario
 
 DEFAULT_CONFIG = REPO_ROOT / "configs" / "sweeps" / "quick.toml"
 
@@ -111,10 +113,6 @@ def _dqn_controller() -> Controller:
     return get_controller("dqn")
 
 
-def sensor_for(scenario: Scenario) -> SensorConfig:
-    return SensorConfig(occlusion=bool(scenario.disturbances.occlusion))
-
-
 def validate(cfg: SweepConfig) -> dict[tuple[int, str], str]:
     """Checks the whole sweep; returns the config hash of each (scenario, controller)."""
     unknown = [c for c in cfg.controllers if c not in CONTROLLERS]
@@ -129,11 +127,28 @@ def validate(cfg: SweepConfig) -> dict[tuple[int, str], str]:
             raise SweepConfigError(f"file not found: {p}")
     hashes = {}
     for number in cfg.scenarios:
-        scenario = scenario_for(cfg, number)
+        scenario_key = scenario_hash(scenario_for(cfg, number), cfg.max_time)
         for name in cfg.controllers:
             _, _, h = controller_setup(cfg, name, number)
-            hashes[(number, name)] = config_hash(scenario.content_hash(), h)
+            hashes[(number, name)] = config_hash(scenario_key, h)
     return hashes
+
+
+def scenario_hash(scenario: Scenario, max_time: float) -> str:
+    """Everything a run's results depend on besides the controller: network, signal, demand,
+    disturbances, simulation options, the SUMO version, and a user network's file contents."""
+    files = []
+    if isinstance(scenario.network, NetworkFiles):
+        paths = (scenario.network.net_file, *scenario.network.route_files)
+        files = [hashlib.sha256(Path(p).read_bytes()).hexdigest() for p in paths]
+    return config_hash(
+        scenario.content_hash(),
+        dataclasses.asdict(scenario.disturbances),
+        dataclasses.asdict(scenario.simulation),
+        sumo_version(),
+        files,
+        max_time,
+    )
 
 
 def plan(cfg: SweepConfig, hashes: dict[tuple[int, str], str], done: set[str]) -> list[Job]:
@@ -172,6 +187,8 @@ def _records(
             row.update({f"trip_{k}": v for k, v in s.truth.items()})
             row["end_time"] = s.end_time
             row["retried"] = s.retried
+            row["truncated"] = s.truncated  # cut at max_time before the network was empty
+            row.update({f"event_{k}": v for k, v in s.events.items()})
         ticks = None
         if out.ticks:
             ticks = pd.DataFrame(out.ticks)
@@ -195,7 +212,9 @@ def iter_job(cfg: SweepConfig, job: Job, h: str, pool: SumoPool):
 
 def run_job(cfg: SweepConfig, job: Job, h: str) -> list:
     """One job in a fresh pool of cfg.workers workers (a Ray task); returns all its records."""
-    with SumoPool(scenario_for(cfg, job.scenario), workers=cfg.workers) as pool:
+    with SumoPool(
+        scenario_for(cfg, job.scenario), workers=cfg.workers, max_time=cfg.max_time
+    ) as pool:
         return [rec for batch in iter_job(cfg, job, h, pool) for rec in batch]
 
 
@@ -213,7 +232,8 @@ def execute_local(cfg, jobs, hashes, store, bar) -> int:
             if job.scenario not in pools:
                 for p in pools.values():
                     p.close()
-                pools = {job.scenario: SumoPool(scenario_for(cfg, job.scenario), cfg.workers)}
+                scenario = scenario_for(cfg, job.scenario)
+                pools = {job.scenario: SumoPool(scenario, cfg.workers, max_time=cfg.max_time)}
             for records in iter_job(
                 cfg, job, hashes[(job.scenario, job.controller)], pools[job.scenario]
             ):
@@ -346,9 +366,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         failed = execute(cfg, jobs, hashes, store, bar)
     wall = time.perf_counter() - t0
     runs = store.load_runs(keys)
-    ticks = store.load_ticks([k for k in keys if (store.ticks_dir / f"{k}.parquet").is_file()])
-    runs.to_parquet(out / "runs.parquet")
-    ticks.to_parquet(out / "ticks.parquet")
+    ok = [run_key(r.scenario, r.controller, r.seed, r.config_hash) for r in runs.itertuples()]
+    ticks = store.load_ticks(
+        [k for k, r in zip(ok, runs.itertuples(), strict=True) if r.status == "ok"]
+    )
+    atomic_write(out / "runs.parquet", runs.to_parquet)
+    atomic_write(out / "ticks.parquet", ticks.to_parquet)
     timing: dict[str, Any] = {
         "wall_s": wall,
         "runs": todo,
@@ -359,7 +382,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if todo and not args.no_timing:
         timing["bare_sumo_s"] = bare_sumo_estimate(cfg, todo)
         timing["ratio"] = wall / (timing["bare_sumo_s"] / cfg.workers)
-    (out / "timing.json").write_text(json.dumps(timing, indent=1))
+    atomic_write(out / "timing.json", lambda t: Path(t).write_text(json.dumps(timing, indent=1)))
     if not args.no_report:
         from benchmarks.report import write_report
 

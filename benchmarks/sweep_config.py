@@ -36,6 +36,9 @@ class SweepConfig:
     dqn_checkpoints: str  # folder with one checkpoint per scenario
     net_file: str | None = None  # user-provided network (--net), with routes
     route_file: str | None = None
+    # A guard, not part of the protocol: runs end when the network is empty (about 3,650 s); a
+    # policy that gridlocks the junction (no teleports) is cut here and marked truncated.
+    max_time: float = 4000.0
 
     def replace(self, **changes: Any) -> SweepConfig:
         return dataclasses.replace(self, **changes)
@@ -104,7 +107,11 @@ def parse_sweep(table: dict, source: str = "<sweep>") -> SweepConfig:
     for key in ("workers", "chunk"):
         if _require(table, key, int, source) < 1:
             raise SweepConfigError(f"{source}: {key} must be >= 1, got {table[key]}")
+    max_time = table.get("max_time", 4000.0)
+    if isinstance(max_time, bool) or not isinstance(max_time, int | float) or max_time <= 0:
+        raise SweepConfigError(f"{source}: max_time must be a positive number, got {max_time!r}")
     return SweepConfig(
+        max_time=float(max_time),
         name=_require(table, "name", str, source),
         network=_require(table, "network", str, source),
         scenarios=scenarios,

@@ -18,7 +18,7 @@ episodes and at the end), `policy.ckpt` (the network params with the config and 
 `curve.csv` (episode, seed, epsilon, reward, cum_idle, n_ticks, loss, updates, wall_s) and
 `curve.png`. Re-running the same command after an interruption continues from `state.ckpt`;
 a checkpoint trained under another config (or scenario, or episode count) is a clear error.
-`--ship` also copies the final policy and curve to checkpoints/dqn_S{N}.* (what the sweep loads).
+`--ship` also copies the final policy and curve to checkpoints/dqn/dqn_S{N}.* (the sweep's).
 
 Evaluation. The greedy policy of a checkpoint and the rule-based controller (SPEC 5, published
 light policy) run on the same evaluation seeds (default 1..10, sensor noise keyed by seed), and the
@@ -48,9 +48,9 @@ import numpy as np
 from aifjax.traffic import dqn
 from aifjax.traffic.controller import Controller, get_controller
 from aifjax.traffic.rule_based import RuleBasedParams
-from aifjax.traffic.sensor import SensorConfig, observe
+from aifjax.traffic.sensor import SensorConfig, observe, tick_keys
 from aifjax.traffic.types import Measurement
-from benchmarks.driver import measurement_of, run_chunk, tick_keys
+from benchmarks.driver import measurement_of, run_chunk, sensor_for
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_CONFIG = REPO_ROOT / "configs" / "models" / "dqn.toml"
@@ -120,11 +120,6 @@ def scenario_name(value: str | int) -> str:
     if text not in ("1", "2", "3", "4"):
         raise ValueError(f"scenario must be 1-4 (or S1-S4), got {value!r}")
     return f"S{text}"
-
-
-def sensor_config(scenario: Any) -> SensorConfig:
-    """SPEC 3 sensor constants with the scenario's occlusion toggle (weather comes per tick)."""
-    return SensorConfig(occlusion=bool(scenario.disturbances.occlusion))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -230,7 +225,7 @@ def write_curve_png(path: Path, rows: Sequence[dict[str, Any]], title: str) -> N
 @functools.partial(jax.jit, static_argnums=0)
 def _observe_batch(sensor: SensorConfig, seed_keys: jax.Array, ticks: jax.Array, meas: Measurement):
     """(W,) observations through the keyed sensor channel (SPEC 3), keyed exactly as in
-    benchmarks.driver (`tick_keys`)."""
+    benchmarks.driver (the sensor half of `tick_keys`)."""
     keys = jax.vmap(lambda root, t: tick_keys(root, t)[0])(seed_keys, ticks)
     return jax.vmap(functools.partial(observe, cfg=sensor))(keys, meas)
 
@@ -350,7 +345,7 @@ def train(
             )
 
     sc = load_scenario(protocol.network, scenario)
-    sensor = sensor_config(sc)
+    sensor = sensor_for(sc)
     t_session = time.monotonic()
     episodes_run = 0
     last_saved = next_episode
@@ -521,7 +516,7 @@ def evaluate(
     params, meta = load_policy_with_meta(checkpoint, cfg)
     max_time = cfg.max_time if max_time is None else max_time
     sc = load_scenario(network or meta.get("run", {}).get("network", protocol.network), scenario)
-    sensor = sensor_config(sc)
+    sensor = sensor_for(sc)
     # A poor policy can gridlock the junction (no teleports), so runs are cut at max_time like
     # the training episodes; a cut run is flagged and counted, its idle is a lower bound.
     with SumoPool(sc, workers=workers, max_time=max_time) as pool:

@@ -10,9 +10,9 @@ Per direction d, with N_d true vehicles, K_d heavy vehicles (buses + trucks), we
 
 Only the count is noisy; CO2 and the bus count pass through exactly. The sum of K iid categorical
 draws is drawn exactly through its multinomial counts (a chain of binomials), so there is no static
-bound on K. Keys: the driver makes the run's root key ``jax.random.key(seed)`` and passes
-``tick_key(root, tick)`` here, so every controller given the same seed and the same traffic sees the
-same draws.
+bound on K. Keys: the driver makes the run's root key ``jax.random.key(seed)`` and passes the
+sensor half of ``tick_keys(root, tick)`` here (tick = the 1-based decision index), so every
+controller given the same seed and the same traffic sees the same draws.
 """
 
 from __future__ import annotations
@@ -59,6 +59,15 @@ class SensorConfig:
 def tick_key(seed_key: Array, tick: int | Array) -> Array:
     """The key of decision ``tick`` of the run whose root key is ``seed_key`` (fold_in)."""
     return jax.random.fold_in(seed_key, tick)
+
+
+def tick_keys(seed_key: Array, tick: int | Array) -> tuple[Array, Array]:
+    """(sensor key, controller key) of decision ``tick``: ``split(tick_key(seed_key, tick))``.
+
+    The sensor key depends on (seed, tick) alone, so every controller (and DQN training) given the
+    same seed and the same traffic sees the same noise draws."""
+    sensor_key, controller_key = jax.random.split(tick_key(seed_key, tick))
+    return sensor_key, controller_key
 
 
 def detection_probability(count: Array, weather: Array, cfg: SensorConfig) -> Array:

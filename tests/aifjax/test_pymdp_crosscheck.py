@@ -4,11 +4,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from pymdp import control  # the bench extra, installed by `make install`
 
 import aifjax as ax
 from tests.aifjax.randmodels import rand_stochastic
-
-control = pytest.importorskip("pymdp.control")
 
 
 @pytest.mark.parametrize(

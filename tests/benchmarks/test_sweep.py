@@ -74,7 +74,7 @@ def test_sweep__writes_results_and_resumes_skipping_finished_runs(tmp_path, caps
 @pytest.mark.filterwarnings("ignore:os.fork\\(\\) was called:RuntimeWarning")
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_sweep__ray_executor_gives_the_local_results(tmp_path):
-    pytest.importorskip("ray")
+    import ray  # noqa: F401  (installed by `make install`: the ray extra)
     base = [*FAST, "--controllers", "rule_based", "aif_reference", "--seeds", "3-4"]
     assert sweep.main([*base, "--out", str(tmp_path / "local"), "--no-report"]) == 0
     assert (

@@ -139,12 +139,10 @@ def test_evaluate__greedy_dqn_and_rule_based_on_the_same_seeds(full_run):
     assert all(150 / 6 - 2 <= r["switches"] <= 150 / 2 + 1 for r in report["rule_based"])
 
 
-SHIPPED = [s for s in ("S1", "S2", "S3") if train_dqn.default_policy_path(s).exists()]
-
-
 @pytest.mark.slow
-@pytest.mark.skipif(not SHIPPED, reason="no shipped DQN checkpoints in checkpoints/ yet")
-@pytest.mark.parametrize("scenario", SHIPPED)
+@pytest.mark.parametrize("scenario", ["S1", "S2", "S3"])
 def test_shipped_checkpoint__beats_rule_based_idle_on_10_seeds(scenario):
+    path = train_dqn.default_policy_path(scenario)
+    assert path.is_file(), f"the shipped DQN checkpoint {path} is missing"
     report = train_dqn.evaluate(scenario, seeds=tuple(range(1, 11)))
     assert report["dqn_cum_idle_mean"] < report["rule_based_cum_idle_mean"], report
