@@ -97,16 +97,16 @@ def _columns(name: str, arr: np.ndarray) -> dict[str, np.ndarray]:
     }
 
 
-def _tick_columns(per_tick: list[dict[str, np.ndarray]], row: int) -> dict[str, np.ndarray]:
-    """The valid ticks of batch row `row` as columns (T_row,), from per-tick (B, ...) arrays."""
-    if not per_tick:
+def _tick_columns(stacked: dict[str, np.ndarray], row: int) -> dict[str, np.ndarray]:
+    """The valid ticks of batch row `row` as columns (T_row,), from stacked (T, B, ...) arrays."""
+    if not stacked:
         return {}
-    valid = np.array([t["valid"][row] for t in per_tick])
+    valid = stacked["valid"][:, row]
     out: dict[str, np.ndarray] = {}
-    for key in per_tick[0]:
+    for key, arr in stacked.items():
         if key == "valid":
             continue
-        arr = np.stack([t[key][row] for t in per_tick])[valid]
+        arr = arr[valid, row]
         if key in ("count", "heavy", "bus", "idle", "co2", "observed"):
             out[f"{key}_ns"], out[f"{key}_ew"] = arr[:, 0], arr[:, 1]
         else:
@@ -160,9 +160,10 @@ def run_chunk(
         record.update({f"trace_{k}": v for k, v in trace._asdict().items()})
         per_tick.append(record)
         batch = pool.tick(action_phases(pool.scenario, action, set_mask))
+    stacked = {k: np.stack([t[k] for t in per_tick]) for k in per_tick[0]} if per_tick else {}
     outputs = []
     for r, summary in enumerate(pool.summaries()[: len(seeds)]):
-        ticks = _tick_columns(per_tick, r)
+        ticks = _tick_columns(stacked, r)
         metrics: dict[str, float] = {}
         if not summary.failed and len(ticks.get("tick", ())):
             metrics = run_metrics(

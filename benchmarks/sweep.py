@@ -224,27 +224,33 @@ def _progress(total: int):
     return tqdm(total=total, unit="run", dynamic_ncols=True, file=sys.stderr)
 
 
+def _store(store: RunStore, bar, records) -> int:
+    """Writes finished runs as they come and advances the progress bar; returns failures."""
+    failed = 0
+    for key, row, ticks in records:
+        store.write(key, row, ticks)
+        failed += row["status"] != "ok"
+        bar.update(1)
+    return failed
+
+
 def execute_local(cfg, jobs, hashes, store, bar) -> int:
     failed = 0
-    pools: dict[int, SumoPool] = {}
+    pool: SumoPool | None = None  # one pool per scenario (jobs come scenario by scenario)
+    number: int | None = None
     try:
         for job in jobs:
-            if job.scenario not in pools:
-                for p in pools.values():
-                    p.close()
-                scenario = scenario_for(cfg, job.scenario)
-                pools = {job.scenario: SumoPool(scenario, cfg.workers, max_time=cfg.max_time)}
-            for records in iter_job(
-                cfg, job, hashes[(job.scenario, job.controller)], pools[job.scenario]
-            ):
-                for key, row, ticks in records:
-                    store.write(key, row, ticks)
-                    failed += row["status"] != "ok"
-                    bar.update(1)
-                    bar.set_postfix(failed=failed)
+            if job.scenario != number:
+                if pool is not None:
+                    pool.close()
+                number = job.scenario
+                pool = SumoPool(scenario_for(cfg, number), cfg.workers, max_time=cfg.max_time)
+            for records in iter_job(cfg, job, hashes[(job.scenario, job.controller)], pool):
+                failed += _store(store, bar, records)
+                bar.set_postfix(failed=failed)
     finally:
-        for p in pools.values():
-            p.close()
+        if pool is not None:
+            pool.close()
     return failed
 
 
@@ -274,11 +280,8 @@ def _ray_loop(ray, cfg, jobs, hashes, store, bar) -> int:
         ready, _ = ray.wait(list(pending), num_returns=1)
         for ref in ready:
             pending.pop(ref)
-            for key, row, ticks in ray.get(ref):
-                store.write(key, row, ticks)
-                failed += row["status"] != "ok"
-                bar.update(1)
-                bar.set_postfix(failed=failed)
+            failed += _store(store, bar, ray.get(ref))
+            bar.set_postfix(failed=failed)
     return failed
 
 
