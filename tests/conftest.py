@@ -13,7 +13,7 @@ import pytest
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
-REFERENCE_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "reference"
+REFERENCE_DIR = (Path(__file__).resolve().parents[1].parent / "shared" / "reference").resolve()
 
 
 @pytest.fixture(scope="session")
