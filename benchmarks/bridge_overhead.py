@@ -29,11 +29,8 @@ import numpy as np
 from sumo_bridge import SumoPool, load_scenario, run_batch, sumo_version
 
 
-def _leave_light(chunk):
-    def policy(batch):
-        return np.full(batch.done.shape, -1, dtype=np.int32)
-
-    return policy
+def _leave_light(batch):
+    return np.full(batch.done.shape, -1, dtype=np.int32)
 
 
 def _cpu_s(pids) -> float:
@@ -73,15 +70,32 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--json", default=None, help="write the figures to this path")
     ap.add_argument(
-        "--measure-mode", default="ordered", choices=("ordered", "edge"), help="see RunConfig"
+        "--min-ready",
+        type=int,
+        default=1,
+        help="SumoPool.tick streaming: answer each row as soon as it reports (0: lockstep)",
+    )
+    ap.add_argument(
+        "--spin-us",
+        type=float,
+        default=None,
+        help="SumoPool spin_s in microseconds (default: the pool's)",
+    )
+    ap.add_argument(
+        "--measure-mode", default="edge", choices=("ordered", "edge"), help="see RunConfig"
     )
     args = ap.parse_args(argv)
     scenario = load_scenario(args.scenario)
+    ready = args.min_ready or None
     seeds = list(range(1, args.seeds + 1))
     wall: dict[str, list[float]] = {"bare": [], "bridge": [], "plain": []}
     cpu: dict[str, list[float]] = {"bare": [], "bridge": [], "plain": []}
     with SumoPool(
-        scenario, workers=args.workers, timeout_s=120, measure_mode=args.measure_mode
+        scenario,
+        workers=args.workers,
+        timeout_s=120,
+        measure_mode=args.measure_mode,
+        spin_s=None if args.spin_us is None else args.spin_us * 1e-6,
     ) as pool:
         pool.bare_runs(seeds[: args.workers])  # warm-up: workers imported libsumo, files cached
         for _ in range(args.repeats):
@@ -90,7 +104,9 @@ def main(argv: list[str] | None = None) -> dict:
             wall["bare"].append(t.wall)
             cpu["bare"].append(t.cpu)
             with _Timer(pool) as t:
-                results = run_batch(scenario, seeds, _leave_light, pool=pool, initial_phase=None)
+                results = run_batch(
+                    scenario, seeds, _leave_light, pool=pool, initial_phase=None, min_ready=ready
+                )
             wall["bridge"].append(t.wall)
             cpu["bridge"].append(t.cpu)
             with _Timer(pool) as t:

@@ -10,7 +10,8 @@ runs have ended keep their state (masked), so every tick has the same shapes and
 from __future__ import annotations
 
 import functools
-from collections.abc import Sequence
+from collections import deque
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -45,15 +46,16 @@ class RunOutput:
 
 
 def measurement_of(batch: TickBatch) -> Measurement:
-    """The pool's numpy batch as a (B,)-leading `Measurement` pytree."""
+    """The pool's numpy batch as a (B,)-leading `Measurement` pytree of numpy leaves (a jitted
+    call takes them as they are: no eager conversion per leaf and tick)."""
     return Measurement(
-        time=jnp.asarray(batch.time),
-        count=jnp.asarray(batch.count),
-        heavy=jnp.asarray(batch.heavy),
-        bus=jnp.asarray(batch.bus),
-        co2=jnp.asarray(batch.co2),
-        idle=jnp.asarray(batch.idle),
-        weather=jnp.asarray(batch.weather),
+        time=batch.time,
+        count=batch.count,
+        heavy=batch.heavy,
+        bus=batch.bus,
+        co2=batch.co2,
+        idle=batch.idle,
+        weather=batch.weather,
     )
 
 
@@ -64,7 +66,12 @@ def sensor_for(scenario: Scenario) -> SensorConfig:
 
 @functools.lru_cache(maxsize=32)
 def _decide_fn(controller: Controller, sensor: SensorConfig):
-    """jit(vmap(sensor + controller.step)) for one controller and sensor configuration."""
+    """jit(vmap(sensor + controller.step)) for one controller and sensor configuration.
+
+    `decide(params, state, meas, roots, ticks, rows, valid)` steps the G distinct batch rows
+    `rows` of the (W,)-leading `state` and `roots`; `meas` and `ticks` are those rows' (G,)
+    inputs, `valid` (G,) marks fresh ticks (the other rows keep their state). One compilation
+    per G."""
 
     def one(params, state, meas, root, tick):
         sensor_key, controller_key = tick_keys(root, tick)
@@ -74,14 +81,12 @@ def _decide_fn(controller: Controller, sensor: SensorConfig):
 
     batched = jax.vmap(one, in_axes=(None, 0, 0, 0, 0))
 
-    def decide(params, state, meas, roots, ticks, valid):
-        new_state, action, trace, obs = batched(params, state, meas, roots, ticks)
-
-        def keep(new, old):
-            mask = valid.reshape(valid.shape + (1,) * (new.ndim - 1))
-            return jnp.where(mask, new, old)
-
-        return jax.tree.map(keep, new_state, state), action, trace, obs
+    def decide(params, state, meas, roots, ticks, rows, valid):
+        sub = jax.tree.map(lambda x: x[rows], state)
+        new, action, trace, obs = batched(params, sub, meas, roots[rows], ticks)
+        new = _where_rows(valid, new, sub)
+        state = jax.tree.map(lambda x, y: x.at[rows].set(y), state, new)
+        return state, action, trace, obs
 
     return jax.jit(decide)
 
@@ -97,21 +102,146 @@ def _columns(name: str, arr: np.ndarray) -> dict[str, np.ndarray]:
     }
 
 
-def _tick_columns(stacked: dict[str, np.ndarray], row: int) -> dict[str, np.ndarray]:
-    """The valid ticks of batch row `row` as columns (T_row,), from stacked (T, B, ...) arrays."""
-    if not stacked:
-        return {}
-    valid = stacked["valid"][:, row]
+def _run_columns(entries: list[tuple[dict[str, np.ndarray], int]]) -> dict[str, np.ndarray]:
+    """One run's ticks as columns (T,), from (decision record, the run's position in it) of its T
+    valid ticks."""
     out: dict[str, np.ndarray] = {}
-    for key, arr in stacked.items():
-        if key == "valid":
-            continue
-        arr = arr[valid, row]
+    if not entries:
+        return out
+    for key in entries[0][0]:
+        arr = np.stack([rec[key][pos] for rec, pos in entries])
         if key in ("count", "heavy", "bus", "idle", "co2", "observed"):
             out[f"{key}_ns"], out[f"{key}_ew"] = arr[:, 0], arr[:, 1]
         else:
             out.update(_columns(key, arr))
     return out
+
+
+def _output(
+    seed: int, summary: RunSummary | RunFailure, entries: list[tuple[dict[str, np.ndarray], int]]
+) -> RunOutput:
+    ticks = _run_columns(entries)
+    metrics: dict[str, float] = {}
+    if not summary.failed and len(ticks.get("tick", ())):
+        metrics = run_metrics(
+            idle=np.stack([ticks["idle_ns"], ticks["idle_ew"]], axis=1),
+            co2=np.stack([ticks["co2_ns"], ticks["co2_ew"]], axis=1),
+            bus=np.stack([ticks["bus_ns"], ticks["bus_ew"]], axis=1),
+            phase=ticks["phase"],
+        )
+    return RunOutput(int(seed), summary, metrics, ticks)
+
+
+def stream_runs(
+    pool: SumoPool,
+    controller: Controller,
+    params: Any,
+    seeds: Sequence[int],
+    sensor: SensorConfig,
+    *,
+    min_ready: int | None = None,
+) -> Iterator[RunOutput]:
+    """Runs every seed to the end in `pool.workers` batch rows and yields each run as it ends.
+
+    A row whose run ends starts the next seed at once (its controller state, key and logged
+    action are reset), so the rows never wait for a whole chunk. `min_ready=None` steps the
+    running rows in lockstep; `min_ready=k` decides as soon as k rows have a fresh tick while
+    the others keep stepping (SumoPool.tick). Each run's decisions depend only on its seed and its
+    own ticks, so the outputs are the same either way.
+    """
+    w = pool.workers
+    if len(set(int(s) for s in seeds)) != len(seeds):
+        raise ValueError(f"seeds: duplicates in {list(seeds)}")
+    if not seeds:
+        return
+    queue = deque(int(s) for s in seeds)
+    owner: list[int | None] = [queue.popleft() if queue else None for _ in range(w)]
+    first = [s for s in owner if s is not None]
+    fresh_state = jax.vmap(lambda _: controller.init(params))(jnp.arange(w))
+    state = fresh_state
+    roots_of = np.asarray([s if s is not None else first[-1] for s in owner], dtype=np.uint32)
+    roots = jax.vmap(jax.random.key)(jnp.asarray(roots_of))
+    decide = _decide_fn(controller, sensor)
+    light = dict(
+        initial_phase=int(pool.scenario.signal.action_phases[controller.initial_action]),
+        initial_duration=INITIAL_DURATION_S.get(controller.name),
+    )
+    batch = pool.start(first, batch_size=w, **light)
+    logged = np.full(w, controller.initial_action, dtype=np.int32)
+    ticks: list[list[tuple[dict, int]]] = [[] for _ in range(w)]  # (record, position) per row
+    table = np.asarray(PHASE_OF_ACTION, np.int32)
+    sizes = _decision_sizes(w, min_ready)
+    while True:
+        reset = np.zeros(w, bool)
+        for r in range(w):
+            seed = owner[r]
+            if seed is None or not batch.done[r]:
+                continue
+            yield _output(seed, pool.result(r), ticks[r])
+            ticks[r], owner[r] = [], None
+            if queue:
+                owner[r] = queue.popleft()
+                pool.launch(r, owner[r], **light)
+                reset[r] = True
+        if all(s is None for s in owner):
+            return
+        if reset.any():  # the new runs' rows start from the controller's initial state
+            state = _where_rows(reset, fresh_state, state)
+            roots_of[reset] = [owner[r] for r in np.flatnonzero(reset)]
+            roots = jax.vmap(jax.random.key)(jnp.asarray(roots_of))
+            logged[reset] = controller.initial_action
+        fresh = np.flatnonzero(batch.valid)
+        phases = np.full(w, -1, dtype=np.int32)
+        if fresh.size:
+            # decide the fresh rows only, padded with other rows (masked) to a compiled size
+            g = next(s for s in sizes if s >= fresh.size)
+            rows = np.concatenate([fresh, np.flatnonzero(~batch.valid)[: g - fresh.size]])
+            valid = np.arange(g) < fresh.size
+            sub = TickBatch(*(a[rows] for a in batch))
+            state, action, trace, obs = decide(
+                params, state, measurement_of(sub), roots, sub.tick, rows, valid
+            )
+            action, trace, observed = jax.device_get((action, trace, obs.count))
+            action = action.astype(np.int32)
+            if controller.light_policy == "every_tick":
+                set_mask = valid
+            else:
+                set_mask = valid & (action != logged[rows])
+            logged[fresh] = action[: fresh.size]
+            record = {f: getattr(sub, f) for f in ("tick", *TICK_FIELDS)}
+            record.update(
+                observed=observed,
+                action=action,
+                phase=table[action],  # SPEC 6.2 codes
+                light_set=set_mask,
+            )
+            record.update({f"trace_{k}": v for k, v in trace._asdict().items()})
+            for pos, r in enumerate(fresh):
+                ticks[r].append((record, pos))
+            phases[rows] = action_phases(pool.scenario, action, set_mask)
+        batch = pool.tick(phases, min_ready=min_ready)
+
+
+def _decision_sizes(w: int, min_ready: int | None) -> list[int]:
+    """The batch sizes a decision is padded to (one compilation each): W in lockstep; else
+    min_ready, twice that, ... and W."""
+    if min_ready is None or min_ready >= w:
+        return [w]
+    sizes, s = [], max(1, int(min_ready))
+    while s < w:
+        sizes.append(s)
+        s *= 2
+    return [*sizes, w]
+
+
+def _where_rows(mask: Any, new: Any, old: Any) -> Any:
+    """Rows of pytree `new` where `mask` (B,), rows of `old` elsewhere."""
+    m = jnp.asarray(mask)
+
+    def pick(a, b):
+        return jnp.where(m.reshape(m.shape + (1,) * (a.ndim - 1)), a, b)
+
+    return jax.tree.map(pick, new, old)
 
 
 def run_chunk(
@@ -120,57 +250,10 @@ def run_chunk(
     params: Any,
     seeds: Sequence[int],
     sensor: SensorConfig,
+    *,
+    min_ready: int | None = None,
 ) -> list[RunOutput]:
-    """Runs `seeds` (at most `pool.workers`) to the end in lockstep and returns one output each."""
-    w = pool.workers
-    if not 1 <= len(seeds) <= w:
-        raise ValueError(f"seeds: a chunk holds 1 to {w} seeds, got {len(seeds)}")
-    padded = list(seeds) + [seeds[-1]] * (w - len(seeds))  # padding rows are done from the start
-    roots = jax.vmap(jax.random.key)(jnp.asarray(padded, dtype=jnp.uint32))
-    state = jax.vmap(lambda _: controller.init(params))(jnp.arange(w))
-    decide = _decide_fn(controller, sensor)
-    batch = pool.start(
-        list(seeds),
-        batch_size=w,
-        initial_phase=int(pool.scenario.signal.action_phases[controller.initial_action]),
-        initial_duration=INITIAL_DURATION_S.get(controller.name),
-    )
-    logged = np.full(w, controller.initial_action, dtype=np.int32)
-    per_tick: list[dict[str, np.ndarray]] = []  # whole-batch arrays; split per row at the end
-    while not batch.done.all():
-        valid = batch.valid.copy()
-        state, action, trace, obs = decide(
-            params, state, measurement_of(batch), roots, jnp.asarray(batch.tick), valid
-        )
-        action, trace, observed = jax.device_get((action, trace, obs.count))
-        action = action.astype(np.int32)
-        if controller.light_policy == "every_tick":
-            set_mask = valid
-        else:
-            set_mask = valid & (action != logged)
-        logged = np.where(valid, action, logged)
-        record = {f: getattr(batch, f) for f in ("tick", *TICK_FIELDS)}
-        record.update(
-            valid=valid,
-            observed=observed,
-            action=action,
-            phase=np.asarray(PHASE_OF_ACTION, np.int32)[action],  # SPEC 6.2 codes
-            light_set=set_mask,
-        )
-        record.update({f"trace_{k}": v for k, v in trace._asdict().items()})
-        per_tick.append(record)
-        batch = pool.tick(action_phases(pool.scenario, action, set_mask))
-    stacked = {k: np.stack([t[k] for t in per_tick]) for k in per_tick[0]} if per_tick else {}
-    outputs = []
-    for r, summary in enumerate(pool.summaries()[: len(seeds)]):
-        ticks = _tick_columns(stacked, r)
-        metrics: dict[str, float] = {}
-        if not summary.failed and len(ticks.get("tick", ())):
-            metrics = run_metrics(
-                idle=np.stack([ticks["idle_ns"], ticks["idle_ew"]], axis=1),
-                co2=np.stack([ticks["co2_ns"], ticks["co2_ew"]], axis=1),
-                bus=np.stack([ticks["bus_ns"], ticks["bus_ew"]], axis=1),
-                phase=ticks["phase"],
-            )
-        outputs.append(RunOutput(int(seeds[r]), summary, metrics, ticks))
-    return outputs
+    """`stream_runs` collected: one output per seed, in the order of `seeds`."""
+    runs = stream_runs(pool, controller, params, seeds, sensor, min_ready=min_ready)
+    outs = {o.seed: o for o in runs}
+    return [outs[int(s)] for s in seeds]

@@ -32,7 +32,7 @@ import pandas as pd
 
 from aifjax.traffic.controller import CONTROLLERS, Controller, get_controller
 from benchmarks.common import controller_and_params
-from benchmarks.driver import RunOutput, run_chunk, sensor_for
+from benchmarks.driver import RunOutput, sensor_for, stream_runs
 from benchmarks.store import RunStore, atomic_write, run_key
 from benchmarks.sweep_config import (
     REPO_ROOT,
@@ -52,7 +52,7 @@ DEFAULT_CONFIG = REPO_ROOT / "configs" / "sweeps" / "quick.toml"
 
 @dataclass(frozen=True)
 class Job:
-    """A chunk of seeds of one (scenario, controller), run in one lockstep batch."""
+    """A chunk of seeds of one (scenario, controller): a Ray task (locally, a stream)."""
 
     scenario: int
     controller: str
@@ -200,14 +200,14 @@ def _records(
 
 
 def iter_job(cfg: SweepConfig, job: Job, h: str, pool: SumoPool):
-    """Runs one job's seeds through `pool`, a lockstep batch of pool.workers at a time, and
-    yields each batch's records as soon as it is finished."""
+    """Runs one job's seeds through `pool` (`stream_runs`: pool.workers rows, refilled as runs
+    end) and yields each run's records as soon as it is finished."""
     jax.config.update("jax_enable_x64", True)
     controller, params, _ = controller_setup(cfg, job.controller, job.scenario)
     sensor = sensor_for(pool.scenario)
-    for i in range(0, len(job.seeds), pool.workers):
-        seeds = job.seeds[i : i + pool.workers]
-        yield _records(cfg, job, h, run_chunk(pool, controller, params, seeds, sensor))
+    ready = min(cfg.min_ready, pool.workers) or None  # --workers below the protocol's min_ready
+    for out in stream_runs(pool, controller, params, job.seeds, sensor, min_ready=ready):
+        yield _records(cfg, job, h, [out])
 
 
 def run_job(cfg: SweepConfig, job: Job, h: str) -> list:
@@ -234,17 +234,28 @@ def _store(store: RunStore, bar, records) -> int:
     return failed
 
 
+def _merged(jobs: Sequence[Job]) -> list[Job]:
+    """Consecutive chunks of one (scenario, controller) as one job: one stream fills every row."""
+    out: list[Job] = []
+    for job in jobs:
+        if out and (out[-1].scenario, out[-1].controller) == (job.scenario, job.controller):
+            out[-1] = Job(job.scenario, job.controller, out[-1].seeds + job.seeds)
+        else:
+            out.append(job)
+    return out
+
+
 def execute_local(cfg, jobs, hashes, store, bar) -> int:
     failed = 0
-    pool: SumoPool | None = None  # one pool per scenario (jobs come scenario by scenario)
+    pool: SumoPool | None = None  # one pool (its workers) for every scenario
     number: int | None = None
     try:
-        for job in jobs:
-            if job.scenario != number:
-                if pool is not None:
-                    pool.close()
-                number = job.scenario
-                pool = SumoPool(scenario_for(cfg, number), cfg.workers, max_time=cfg.max_time)
+        for job in _merged(jobs):
+            if pool is None:
+                pool = SumoPool(scenario_for(cfg, job.scenario), cfg.workers, max_time=cfg.max_time)
+            elif job.scenario != number:
+                pool.set_scenario(scenario_for(cfg, job.scenario))
+            number = job.scenario
             for records in iter_job(cfg, job, hashes[(job.scenario, job.controller)], pool):
                 failed += _store(store, bar, records)
                 bar.set_postfix(failed=failed)
@@ -259,7 +270,7 @@ def execute_ray(cfg, jobs, hashes, store, bar) -> int:
 
     own = not ray.is_initialized()  # else: a cluster the caller connected to (ray.init(address))
     if own:
-        ray.init(num_cpus=cfg.workers, include_dashboard=False, log_to_driver=False)
+        ray.init(num_cpus=parallelism(cfg), include_dashboard=False, log_to_driver=False)
     try:
         return _ray_loop(ray, cfg, jobs, hashes, store, bar)
     finally:
@@ -270,7 +281,7 @@ def execute_ray(cfg, jobs, hashes, store, bar) -> int:
 def _ray_loop(ray, cfg, jobs, hashes, store, bar) -> int:
     # A task is a chunk of seeds run by the same lockstep driver in a pool of one SUMO worker;
     # Ray provides the parallelism across tasks (and machines).
-    task_cfg = cfg.replace(workers=1)
+    task_cfg = cfg.replace(workers=1, min_ready=0)
     remote = ray.remote(num_cpus=1, max_retries=0)(run_job)
     pending = {
         remote.remote(task_cfg, job, hashes[(job.scenario, job.controller)]): job for job in jobs
@@ -285,21 +296,28 @@ def _ray_loop(ray, cfg, jobs, hashes, store, bar) -> int:
     return failed
 
 
-def bare_sumo_estimate(cfg: SweepConfig, runs: int, sample: int = 2) -> float:
-    """Bare SUMO seconds for `runs` runs: `sample` bare runs per scenario, timed and scaled.
+def parallelism(cfg: SweepConfig) -> int:
+    """Simulations that can step at once: the workers, at most one per core."""
+    return max(1, min(cfg.workers, os.cpu_count() or 1))
 
-    Same method as benchmarks.bridge_overhead: the static program, no measurement, in spawned
-    workers; the per-run time is the wall time of the sample batch times workers over its size.
+
+def bare_sumo_estimate(cfg: SweepConfig, runs: int, per_worker: int = 2) -> float:
+    """Bare SUMO seconds for `runs` runs (one core each): a sample per scenario, timed, scaled.
+
+    Same method as benchmarks.bridge_overhead: the static program, no measurement, the same
+    outputs, in P = parallelism(cfg) spawned workers, `per_worker` seeds each; the per-run time is
+    the sample's wall time times P over its size.
     """
+    p = parallelism(cfg)
     per_run = []
     for number in cfg.scenarios:
-        with SumoPool(scenario_for(cfg, number), workers=cfg.workers) as pool:
-            pool.bare_runs(list(cfg.seeds[:1]))  # warm start: files cached, workers up
-            seeds = list(cfg.seeds[:sample]) or [1]
+        with SumoPool(scenario_for(cfg, number), workers=p) as pool:
+            seeds = list(cfg.seeds[: p * per_worker])
+            pool.bare_runs(seeds[:p])  # warm start: files cached, every worker up
             t0 = time.perf_counter()
             pool.bare_runs(seeds)
             wall = time.perf_counter() - t0
-        per_run.append(wall * min(cfg.workers, len(seeds)) / len(seeds))
+        per_run.append(wall * min(p, len(seeds)) / len(seeds))
     return float(np.mean(per_run)) * runs
 
 
@@ -313,6 +331,7 @@ def parse_args(argv: Sequence[str] | None) -> tuple[SweepConfig, argparse.Namesp
     ap.add_argument("--controllers", nargs="+")
     ap.add_argument("--seeds", help="inclusive range A-B (or one seed)")
     ap.add_argument("--workers", type=int)
+    ap.add_argument("--min-ready", type=int, help="streaming batch (0: lockstep); see the TOMLs")
     ap.add_argument("--out", help="output folder (default results/<protocol>/)")
     ap.add_argument("--executor", choices=("local", "ray"), default="local")
     ap.add_argument("--net", help="user-provided .net.xml (with --routes)")
@@ -332,6 +351,10 @@ def parse_args(argv: Sequence[str] | None) -> tuple[SweepConfig, argparse.Namesp
         if args.workers < 1:
             raise SweepConfigError(f"--workers must be >= 1, got {args.workers}")
         changes["workers"] = args.workers
+    if args.min_ready is not None:
+        if args.min_ready < 0:
+            raise SweepConfigError(f"--min-ready must be >= 0, got {args.min_ready}")
+        changes["min_ready"] = args.min_ready
     if args.net is not None or args.routes is not None:
         changes["net_file"], changes["route_file"] = args.net, args.routes
     if any(s not in (1, 2, 3, 4) for s in changes.get("scenarios", ())):
@@ -339,8 +362,16 @@ def parse_args(argv: Sequence[str] | None) -> tuple[SweepConfig, argparse.Namesp
     return cfg.replace(**changes), args
 
 
+def use_compilation_cache(path: Path = REPO_ROOT / ".cache" / "jax") -> None:
+    """Keep compiled decision functions on disk: a rerun (or the next sweep) skips the seconds
+    each controller x sensor x batch size takes to compile."""
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     jax.config.update("jax_enable_x64", True)  # before any model is built (aif_reference: SPEC 6.2)
+    use_compilation_cache()
     try:
         cfg, args = parse_args(argv)
         hashes = validate(cfg)
@@ -379,12 +410,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         "wall_s": wall,
         "runs": todo,
         "workers": cfg.workers,
+        "min_ready": cfg.min_ready,
+        "parallel": parallelism(cfg),
         "executor": args.executor,
         "machine": f"{platform.machine()} {os.cpu_count()} cpus {platform.python_version()}",
     }
     if todo and not args.no_timing:
         timing["bare_sumo_s"] = bare_sumo_estimate(cfg, todo)
-        timing["ratio"] = wall / (timing["bare_sumo_s"] / cfg.workers)
+        # the target compares with bare SUMO spread over the cores it can use (workers beyond
+        # the cores only help the parent overlap its decisions with stepping)
+        timing["ratio"] = wall / (timing["bare_sumo_s"] / timing["parallel"])
     atomic_write(out / "timing.json", lambda t: Path(t).write_text(json.dumps(timing, indent=1)))
     if not args.no_report:
         from benchmarks.report import write_report

@@ -31,7 +31,7 @@ class SweepConfig:
     controllers: tuple[str, ...]
     seeds: tuple[int, ...]
     workers: int
-    chunk: int  # seeds per job (a Ray task; locally, results are written per lockstep batch)
+    chunk: int  # seeds per job (a Ray task); runs are written one by one as they end
     model: str  # AIF model TOML
     dqn_checkpoints: str  # folder with one checkpoint per scenario
     net_file: str | None = None  # user-provided network (--net), with routes
@@ -39,6 +39,9 @@ class SweepConfig:
     # A guard, not part of the protocol: runs end when the network is empty (about 3,650 s); a
     # policy that gridlocks the junction (no teleports) is cut here and marked truncated.
     max_time: float = 4000.0
+    # Decide as soon as this many of the `workers` rows have a fresh tick, while the others step
+    # on (SumoPool.tick); 0 = lockstep. Results are the same either way, only the speed differs.
+    min_ready: int = 0
 
     def replace(self, **changes: Any) -> SweepConfig:
         return dataclasses.replace(self, **changes)
@@ -107,11 +110,19 @@ def parse_sweep(table: dict, source: str = "<sweep>") -> SweepConfig:
     for key in ("workers", "chunk"):
         if _require(table, key, int, source) < 1:
             raise SweepConfigError(f"{source}: {key} must be >= 1, got {table[key]}")
+    min_ready = table.get("min_ready", 0)
+    if isinstance(min_ready, bool) or not isinstance(min_ready, int) or min_ready < 0:
+        raise SweepConfigError(f"{source}: min_ready must be an integer >= 0, got {min_ready!r}")
+    if min_ready > table["workers"]:
+        raise SweepConfigError(
+            f"{source}: min_ready ({min_ready}) cannot exceed workers ({table['workers']})"
+        )
     max_time = table.get("max_time", 4000.0)
     if isinstance(max_time, bool) or not isinstance(max_time, int | float) or max_time <= 0:
         raise SweepConfigError(f"{source}: max_time must be a positive number, got {max_time!r}")
     return SweepConfig(
         max_time=float(max_time),
+        min_ready=min_ready,
         name=_require(table, "name", str, source),
         network=_require(table, "network", str, source),
         scenarios=scenarios,

@@ -1,27 +1,34 @@
-"""A supervised pool of libsumo worker processes driven in lockstep.
+"""A supervised pool of libsumo worker processes, stepped in lockstep or streamed.
 
 Each worker is a process started with the `spawn` method; it imports libsumo and numpy, never JAX,
-and hosts one simulation at a time. The parent drives every live simulation one decision tick per
-call: `tick(phases) -> TickBatch` with fixed shapes (B,) and (B, D), where B is the batch size given
-to `start` (at most the number of workers; `run_batch` runs more seeds in consecutive chunks, the
-last one padded with rows that are done from the start). Rows whose runs ended are masked
-(`done`), never dropped, so the controller sees the same shapes from the first tick to the last.
+and hosts one simulation at a time. `tick(phases) -> TickBatch` has fixed shapes (B,) and (B, D),
+where B is the batch size given to `start` (at most the number of workers; rows beyond the seeds
+are padding, done from the start). Rows whose runs ended are masked (`done`), never dropped, so the
+controller sees the same shapes from the first tick to the last. In lockstep (`min_ready=None`)
+every running row answers each call; streaming (`min_ready=k`) returns as soon as k rows have, and
+the others are still stepping (neither valid nor done). `launch(row, seed)` starts a new run in a
+row whose run has ended; its first tick arrives with a later call. `run_batch` runs any number of
+seeds that way.
 
-Supervision: a worker that crashes, hangs past `timeout_s` or raises produces a `BridgeError`
-naming the scenario and seed; the pool kills it, starts a fresh worker and replays that run from
-its start with the same seed and the phases sent so far (SUMO is deterministic, and the replayed
-records are checked against the ones already delivered), then carries on. If the retry fails too,
-the run is recorded as a `RunFailure` and its row is done. Errors are kept in `pool.errors` and
-logged; `summaries()` has one entry per seed. `close()` (also on Ctrl-C through the context
-manager, and at interpreter exit) shuts every worker down; workers also die with their parent
-(Linux PR_SET_PDEATHSIG, which follows the *thread* that started them: create and tick the pool
-from a thread that outlives it, e.g. the main thread). Workers do not re-import the driver's
-__main__ module, so a driver that imports JAX never gets JAX into its workers.
+Supervision: a worker that crashes, hangs past `timeout_s` (counted from the message it has not
+answered) or raises produces a `BridgeError` naming the scenario and seed; the pool kills it,
+starts a fresh worker and replays that run from its start with the same seed and the phases sent
+so far (SUMO is deterministic, and the replayed records are checked against the ones already
+delivered), then carries on. If the retry fails too, the run is recorded as a `RunFailure` and its
+row is done. Errors are kept in `pool.errors` and logged; `result(row)` / `summaries()` give each
+run's outcome. `close()` (also on Ctrl-C through the context manager, and at interpreter exit)
+shuts every worker down; workers also die with their parent (Linux PR_SET_PDEATHSIG, which follows
+the *thread* that started them: create and tick the pool from a thread that outlives it, e.g. the
+main thread). Workers do not re-import the driver's __main__ module, so a driver that imports JAX
+never gets JAX into its workers. Workers are not bound to a scenario: `set_scenario` switches the
+pool between runs.
 
-Messages are small binary frames (sumo_bridge.wire): per tick a phase code down and a fixed-layout
-record up. Measurement per tick (SPEC 4) uses 4 edge queries, one vehicle list and two calls per
-vehicle on the incoming edges ("ordered", published summation order) or 12 per-edge aggregates
-plus type look-ups cached per vehicle ("edge").
+Messages are small binary frames (sumo_bridge.wire) over two OS pipes per worker: per tick a phase
+code down and a fixed-layout record up, each one read syscall. Measurement per tick (SPEC 4) uses
+12 per-edge aggregates plus type look-ups cached per vehicle ("edge", the default) or 4 edge
+queries, one vehicle list and two calls per vehicle on the incoming edges ("ordered", the
+published summation order). With no more workers than cores, a worker polls for `spin_s` before it
+sleeps on its pipe (SPIN_S).
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import multiprocessing as mp
+import os
 import select
 import sys
 import time
@@ -56,12 +64,20 @@ from sumo_bridge.types import (
 
 log = logging.getLogger("sumo_bridge")
 _CTX = mp.get_context("spawn")
+# A worker that has sent its record polls this long for the next phase before it sleeps: waking a
+# sleeping process costs tens of microseconds here (a VM), a large part of a tick's overhead.
+SPIN_S = 2e-4
 
 
 def action_phases(scenario: Scenario, actions: np.ndarray, set_mask: np.ndarray | None = None):
     """Map actions (0 = NS green, 1 = EW green) to SUMO phase indices; -1 where not `set_mask`."""
     actions = np.asarray(actions)
-    if actions.ndim != 1 or not np.isin(actions, (0, 1)).all():
+    integer = np.issubdtype(actions.dtype, np.integer) or actions.dtype == bool
+    if (
+        actions.ndim != 1
+        or not integer
+        or (actions.size and (actions.min() < 0 or actions.max() > 1))
+    ):
         raise ValueError(f"actions: expected a (B,) array of 0/1, got {actions!r}")
     table = np.asarray(scenario.signal.action_phases, dtype=np.int32)
     phases = table[actions.astype(np.int64)]
@@ -70,11 +86,11 @@ def action_phases(scenario: Scenario, actions: np.ndarray, set_mask: np.ndarray 
     return phases.astype(np.int32)
 
 
-def _worker_entry(conn: Connection) -> None:
+def _worker_entry(down: Connection, up: Connection, spin_s: float) -> None:
     """Spawned worker's entry: libsumo is imported here, in the worker, never in the driver."""
     from sumo_bridge.worker import worker_main
 
-    worker_main(conn)
+    worker_main(down, up, spin_s)
 
 
 @contextlib.contextmanager
@@ -98,24 +114,28 @@ def _without_main_module():
 
 
 class _Slot:
-    """One worker process and its pipe."""
+    """One worker process and its two pipes (OS pipes: a round trip costs less than over a
+    socket pair, several times less while the cores are busy)."""
 
-    def __init__(self) -> None:
-        parent, child = _CTX.Pipe(duplex=True)
-        self.proc = _CTX.Process(target=_worker_entry, args=(child,), daemon=True)
+    def __init__(self, spin_s: float) -> None:
+        down_r, down_w = _CTX.Pipe(duplex=False)  # parent -> worker
+        up_r, up_w = _CTX.Pipe(duplex=False)  # worker -> parent
+        self.proc = _CTX.Process(target=_worker_entry, args=(down_r, up_w, spin_s), daemon=True)
         with _without_main_module():
             self.proc.start()
-        child.close()
-        self.conn: Connection = parent  # owns the socket; frames go through its fd
-        self.fd = parent.fileno()
+        down_r.close()
+        up_w.close()  # the worker holds the only write end: its death reads as EOF here
+        self.conn: Connection = up_r  # replies are read (and waited on) here
+        self._down: Connection = down_w
+        self.fd, self.wfd = up_r.fileno(), down_w.fileno()
         self._poller = select.poll()  # persistent: cheaper per tick than Connection.poll
-        self._poller.register(parent.fileno(), select.POLLIN)
+        self._poller.register(self.fd, select.POLLIN)
 
     def send(self, msg: tuple) -> None:
         if msg[0] == "tick":
-            wire.send_tick(self.fd, msg[1])
+            wire.send_tick(self.wfd, msg[1])
         else:
-            wire.send_obj(self.fd, msg)
+            wire.send_obj(self.wfd, msg)
 
     def poll(self, timeout_s: float) -> bool:
         """True once a message (or EOF: the worker died) can be read, False after timeout."""
@@ -138,13 +158,18 @@ class _Slot:
         if self.proc.is_alive():
             self.proc.kill()
             self.proc.join(1.0)
-        self.conn.close()
+        self._close_pipes()
 
     def kill(self) -> None:
         if self.proc.is_alive():
             self.proc.kill()
         self.proc.join(2.0)
+        self._close_pipes()
+
+    def _close_pipes(self) -> None:
+        wire.forget(self.fd)
         self.conn.close()
+        self._down.close()
 
 
 @dataclass
@@ -157,6 +182,9 @@ class _Row:
     done: bool = False
     result: RunSummary | RunFailure | None = None
     first_error: str = ""
+    awaiting: bool = False  # a fresh record was delivered; the row waits for its next phase
+    deadline: float = 0.0  # monotonic time by which the outstanding reply is due
+    wait_s: float = 0.0  # the timeout that deadline came from (for the error message)
 
     def config(self) -> RunConfig:
         if self.faults is not None and self.attempt <= self.faults[2]:
@@ -175,9 +203,10 @@ class SumoPool:
         *,
         max_ticks: int | None = None,
         max_time: float | None = None,
-        measure_mode: str = "ordered",
+        measure_mode: str = "edge",
         trip_outputs: bool = True,
         cache_dir: str | None = None,
+        spin_s: float | None = None,
     ):
         if workers < 1:
             raise ValueError(f"workers: expected >= 1, got {workers}")
@@ -185,23 +214,27 @@ class SumoPool:
             raise ValueError(f"timeout_s: expected > 0, got {timeout_s}")
         if measure_mode not in ("ordered", "edge"):
             raise ValueError(f"measure_mode: expected 'ordered' or 'edge', got {measure_mode!r}")
-        self.scenario = scenario
-        self.files: SumoFiles = build_scenario(scenario, cache_dir)
-        self.num_phases = check_network(scenario, self.files.net_file)
+        self._cache_dir = cache_dir
+        self._rows: list[_Row | None] = []  # one per batch row; None: padding, never used
+        self.set_scenario(scenario)
         self.timeout_s = float(timeout_s)
         self.max_ticks = max_ticks
         self.max_time = max_time
         self.measure_mode = measure_mode
         self.trip_outputs = trip_outputs
+        if spin_s is None:  # spinning only pays while no worker waits for a core
+            spin_s = SPIN_S if workers <= (os.cpu_count() or 1) else 0.0
+        if spin_s < 0:
+            raise ValueError(f"spin_s: expected >= 0, got {spin_s}")
+        self.spin_s = float(spin_s)
         self.sumo_version = sumo_version()
         self.errors: list[BridgeError] = []
         self._slots: list[_Slot | None] = [None] * workers
-        self._rows: list[_Row] = []
         self._batch: TickBatch | None = None
         self._closed = False
         self._finalizer = weakref.finalize(self, _stop_all, self._slots)
         for i in range(workers):
-            self._slots[i] = _Slot()
+            self._slots[i] = _Slot(self.spin_s)
 
     # -- context management ----------------------------------------------------------------
 
@@ -215,6 +248,15 @@ class SumoPool:
         """Shut every worker down (graceful close, then terminate/kill); idempotent."""
         self._closed = True
         _stop_all(self._slots)
+
+    def set_scenario(self, scenario: Scenario) -> None:
+        """Run `scenario` from the next start/launch on (the workers are not scenario-bound; no
+        run may be live)."""
+        if self._rows and not self.all_done:
+            raise RuntimeError("set_scenario() while runs are still live")
+        self.files: SumoFiles = build_scenario(scenario, self._cache_dir)
+        self.num_phases = check_network(scenario, self.files.net_file)
+        self.scenario = scenario
 
     @property
     def workers(self) -> int:
@@ -281,7 +323,7 @@ class SumoPool:
         """
         if self._closed:
             raise RuntimeError("SumoPool is closed")
-        if self._rows and not all(r.done for r in self._rows):
+        if not self.all_done and self._rows:
             raise RuntimeError("start() while runs are still live; tick them to the end first")
         b = len(seeds) if batch_size is None else batch_size
         if len(seeds) > self.workers or b > self.workers or b < len(seeds):
@@ -295,38 +337,91 @@ class SumoPool:
         if initial_phase != "scenario":
             overrides["initial_phase"] = initial_phase
         faults = faults or {}
-        self._rows = [
-            _Row(self.run_config(s, **overrides), faults.get(i), records=[], phases=[])
-            for i, s in enumerate(seeds)
-        ]
+        self._rows = [None] * b
         batch = empty_batch(b)
-        batch.done[len(seeds) :] = True
+        batch.done[:] = True
         self._batch = batch
-        live = list(range(len(self._rows)))
-        for i in live:
-            self._send(i, ("start", self._rows[i].config()))
-        return self._collect(live)
+        for i, seed in enumerate(seeds):
+            self._launch(i, self.run_config(seed, **overrides), faults.get(i))
+        live = list(range(len(seeds)))
+        return self._collect(live, len(live))
 
-    def tick(self, phases: np.ndarray | Sequence[int]) -> TickBatch:
-        """Set each live row's phase (-1 = leave the light alone), step to the next decision."""
+    def launch(
+        self,
+        row: int,
+        seed: int,
+        *,
+        initial_phase: int | str | None = "scenario",
+        initial_duration: float | None = None,
+    ) -> None:
+        """Start a new run of `seed` in batch row `row`, whose last run has ended (streaming).
+
+        Returns at once; the run's first tick arrives in a later `tick()` batch (valid, tick 1).
+        Until then the row is in flight: neither valid nor done. `result(row)` holds the row's
+        previous run until this one ends.
+        """
+        if self._batch is None:
+            raise RuntimeError("launch() before start(): start() sets the batch size")
+        b = self._batch.done.shape[0]
+        if not 0 <= row < b:
+            raise ValueError(f"row: expected 0 <= row < {b}, got {row}")
+        old = self._rows[row]
+        if old is not None and not old.done:
+            raise RuntimeError(f"launch(): row {row} (seed {old.cfg.seed}) is still running")
+        live = {r.cfg.seed for r in self._rows if r is not None and not r.done}
+        if int(seed) in live:
+            raise ValueError(f"seed: {seed} is already running in another row")
+        overrides: dict[str, Any] = {"initial_duration": initial_duration}
+        if initial_phase != "scenario":
+            overrides["initial_phase"] = initial_phase
+        self._launch(row, self.run_config(seed, **overrides), None)
+
+    def result(self, row: int) -> RunSummary | RunFailure:
+        """The summary (or failure) of the run that last ended in batch row `row`."""
+        r = self._rows[row] if self._rows and 0 <= row < len(self._rows) else None
+        if r is None or not r.done or r.result is None:
+            raise RuntimeError(f"result(): row {row} has no finished run")
+        return r.result
+
+    def _launch(self, i: int, cfg: RunConfig, faults: tuple[str, int, int] | None) -> None:
+        assert self._batch is not None
+        self._rows[i] = _Row(cfg, faults, records=[], phases=[])
+        self._batch.done[i] = False
+        self._send(i, ("start", self._rows[i].config()))
+
+    def tick(self, phases: np.ndarray | Sequence[int], min_ready: int | None = None) -> TickBatch:
+        """Set the phase of each row that was valid in the last batch (-1 = leave the light
+        alone) and step it to its next decision; the other rows' entries are ignored.
+
+        Lockstep (`min_ready=None`): wait for every running row. Streaming (`min_ready=k`):
+        return once k rows have answered (fewer if fewer are running), with every other answer
+        that has already arrived; the rows still stepping are neither valid nor done.
+        """
         if self._batch is None:
             raise RuntimeError("tick() before start()")
+        if min_ready is not None and min_ready < 1:
+            raise ValueError(f"min_ready: expected None or >= 1, got {min_ready}")
         phases = np.asarray(phases)
         b = self._batch.done.shape[0]
         if phases.shape != (b,) or not np.issubdtype(phases.dtype, np.integer):
             raise ValueError(f"phases: expected ({b},) integers, got {phases.dtype} {phases.shape}")
-        live = [i for i, r in enumerate(self._rows) if not r.done]
-        for i in live:  # validate every row before any worker moves
+        rows = self._rows
+        ready = [i for i, r in enumerate(rows) if r is not None and not r.done and r.awaiting]
+        for i in ready:  # validate every row before any worker moves
             p = int(phases[i])
             if not LEAVE_LIGHT <= p < self.num_phases:
                 raise ValueError(
                     f"phases[{i}]: expected -1 or a phase index below {self.num_phases}, got {p}"
                 )
-        for i in live:
+        for i in ready:
             p = int(phases[i])
-            self._rows[i].phases.append(p)
+            row = rows[i]
+            row.phases.append(p)
+            row.awaiting = False
             self._send(i, ("tick", p))
-        return self._collect(live)
+        running = [i for i, r in enumerate(rows) if r is not None and not r.done]
+        need = len(running) if min_ready is None else min(min_ready, len(running))
+        return self._collect(running, need)
 
     def bare_runs(
         self, seeds: Sequence[int], trip_outputs: bool | None = None
@@ -335,7 +430,7 @@ class SumoPool:
         handed to whichever worker is free; returns (steps, end time) per seed. Unsupervised.
         `trip_outputs` (default: the pool's) keeps SUMO's tripinfo/emission/statistics outputs."""
         outputs = self.trip_outputs if trip_outputs is None else trip_outputs
-        if self._rows and not all(r.done for r in self._rows):
+        if self._rows and not self.all_done:
             raise RuntimeError("bare_runs() while runs are still live")
         todo = list(enumerate(seeds))
         out: dict[int, tuple[int, float]] = {}
@@ -363,60 +458,86 @@ class SumoPool:
 
     @property
     def all_done(self) -> bool:
-        return bool(self._rows) and all(r.done for r in self._rows)
+        return bool(self._rows) and all(r is None or r.done for r in self._rows)
 
     def summaries(self) -> list[RunSummary | RunFailure]:
-        """One entry per seed of the last start(), in row order (all runs must have ended)."""
+        """One entry per row holding a run (the last start's seeds, in row order, when nothing
+        was launched since); every run must have ended."""
         if not self.all_done:
             raise RuntimeError("summaries() before every run has ended")
-        return [r.result for r in self._rows]  # type: ignore[misc]
+        return [r.result for r in self._rows if r is not None]  # type: ignore[misc]
 
     # -- internals ---------------------------------------------------------------------------
 
-    def _send(self, i: int, msg: tuple) -> None:
-        slot = self._slots[i]
-        assert slot is not None
+    def _send(self, i: int, msg: tuple, timeout_s: float | None = None) -> None:
+        slot, row = self._slots[i], self._rows[i]
+        assert slot is not None and row is not None
+        row.wait_s = self.timeout_s if timeout_s is None else timeout_s
+        row.deadline = time.monotonic() + row.wait_s
         try:
             slot.send(msg)
         except (OSError, ValueError):
             pass  # a dead worker is detected (and handled) while collecting
 
-    def _collect(self, live: list[int]) -> TickBatch:
+    def _collect(self, running: list[int], need: int) -> TickBatch:
         batch = self._batch
         assert batch is not None
         batch.valid[:] = False
-        replies = self._gather(live, {i: self.timeout_s for i in live})
-        for i in live:
-            kind, payload = replies[i]
+        replies = self._gather(running, need)
+        for i, (kind, payload) in replies.items():
             while kind in ("crash", "hang", "error"):
                 kind, payload = self._recover(i, kind, payload)
             self._apply(i, kind, payload)
         return TickBatch(*(a.copy() for a in batch))
 
-    def _gather(self, rows: list[int], timeouts: dict[int, float]) -> dict[int, tuple[str, Any]]:
-        """Wait for one reply per row; a dead or silent worker yields a crash/hang marker.
+    def _gather(self, rows: list[int], need: int) -> dict[int, tuple[str, Any]]:
+        """Replies of at least `need` of `rows` (row order), plus any others already there.
 
-        All replies are needed, so the pipes are polled one after another against a common
-        deadline (cheaper per tick than a selector); a dead worker's pipe reads as EOF.
+        A dead worker's pipe reads as EOF (a crash marker); a row silent past its deadline (set
+        when its message was sent) gets a hang marker.
         """
         out: dict[int, tuple[str, Any]] = {}
-        start = time.monotonic()
+        poller = select.poll()
+        pending: dict[int, int] = {}  # fd -> row
         for i in rows:
             slot = self._slots[i]
             assert slot is not None
-            left = timeouts[i] - (time.monotonic() - start)
-            try:
-                if not slot.poll(max(left, 0.0)):
-                    out[i] = ("hang", timeouts[i])
-                    continue
-                out[i] = slot.recv()
-            except (EOFError, OSError):
-                slot.proc.join(1.0)
-                out[i] = ("crash", slot.proc.exitcode)
-        return out
+            poller.register(slot.fd, select.POLLIN)
+            pending[slot.fd] = i
+        while pending:
+            if len(out) >= need:
+                timeout_ms = 0
+            else:
+                due = min(self._rows[i].deadline for i in pending.values())  # type: ignore[union-attr]
+                timeout_ms = max(0, int((due - time.monotonic()) * 1000 + 0.999))
+            events = poller.poll(timeout_ms)
+            if not events:
+                if len(out) >= need:
+                    break
+                now = time.monotonic()
+                for fd, i in list(pending.items()):
+                    row = self._rows[i]
+                    assert row is not None
+                    if row.deadline <= now:
+                        out[i] = ("hang", row.wait_s)
+                        poller.unregister(fd)
+                        del pending[fd]
+                continue
+            for fd, _ in events:
+                i = pending.pop(fd)
+                poller.unregister(fd)
+                slot = self._slots[i]
+                assert slot is not None
+                try:
+                    out[i] = slot.recv()
+                except (EOFError, OSError):
+                    slot.proc.join(1.0)
+                    out[i] = ("crash", slot.proc.exitcode)
+        return dict(sorted(out.items()))
 
     def _describe(self, i: int, kind: str, payload: Any) -> BridgeError:
         row = self._rows[i]
+        assert row is not None
         n = len(row.records)
         if kind == "crash":
             what = f"worker process died (exit code {payload})"
@@ -434,11 +555,12 @@ class SumoPool:
         slot = self._slots[i]
         if slot is not None:
             slot.kill()
-        self._slots[i] = _Slot()
+        self._slots[i] = _Slot(self.spin_s)
 
     def _recover(self, i: int, kind: str, payload: Any) -> tuple[str, Any]:
         """Record the error, replace the worker, and replay the run once; else record failure."""
         row = self._rows[i]
+        assert row is not None
         err = self._describe(i, kind, payload)
         self.errors.append(err)
         log.error("%s", err)
@@ -447,9 +569,9 @@ class SumoPool:
             return ("failed", err)
         row.first_error = str(err)
         row.attempt += 1
-        self._send(i, ("replay", row.config(), list(row.phases)))
         n = len(row.phases) + 1
-        reply = self._gather([i], {i: self.timeout_s * (2 + n / 20)})[i]
+        self._send(i, ("replay", row.config(), list(row.phases)), self.timeout_s * (2 + n / 20))
+        reply = self._gather([i], 1)[i]
         kind2, payload2 = reply
         if kind2 != "recs":
             return reply
@@ -466,11 +588,12 @@ class SumoPool:
 
     def _apply(self, i: int, kind: str, payload: Any) -> None:
         row, batch = self._rows[i], self._batch
-        assert batch is not None
+        assert row is not None and batch is not None
         if kind == "rec":
             row.records.append(payload)
             write_record(batch, i, wire.unpack_record(payload))
             batch.valid[i] = True
+            row.awaiting = True
         elif kind == "done":
             summary: RunSummary = payload
             if row.attempt > 1:
@@ -518,47 +641,56 @@ Policy = Callable[[TickBatch], np.ndarray]
 def run_batch(
     scenario: Scenario,
     seeds: Sequence[int],
-    make_policy: Callable[[Sequence[int]], Policy],
+    policy: Policy,
     *,
     workers: int = 2,
     timeout_s: float = 60.0,
     pool: SumoPool | None = None,
-    **start_kwargs: Any,
+    min_ready: int | None = None,
+    faults: dict[int, tuple[str, int, int]] | None = None,
+    **light: Any,
 ) -> list[RunResult]:
-    """Run every seed to the end, W at a time (chunks padded to W rows: fixed shapes).
+    """Run every seed to the end in `pool.workers` rows; a row whose run ends starts the next seed.
 
-    `make_policy(chunk_seeds)` returns a fresh policy for each chunk: `policy(batch) -> (W,)
-    phase codes` (SUMO phase index, -1 = leave the light), called once per tick.
+    `policy(batch) -> (W,) phase codes` (SUMO phase index, -1 = leave the light) is called once per
+    batch; only the valid rows' entries are used. `min_ready` as in `SumoPool.tick` (None:
+    lockstep). `light`: `initial_phase` / `initial_duration` as in `start`; `faults` (test hook)
+    applies to the first W seeds. Results come in the order of `seeds`.
     """
     own = pool is None
     pool = pool or SumoPool(scenario, workers=workers, timeout_s=timeout_s)
-    results: list[RunResult] = []
     try:
         w = pool.workers
-        for c in range(0, len(seeds), w):
-            chunk = list(seeds[c : c + w])
-            policy = make_policy(chunk)
-            traces: list[list] = [[] for _ in chunk]
-            sets: list[list] = [[] for _ in chunk]
-            batch = pool.start(chunk, batch_size=w, **start_kwargs)
-            while True:
-                for r in range(len(chunk)):
-                    if batch.valid[r]:
-                        traces[r].append([np.asarray(a[r]) for a in batch])
-                if batch.done.all():
-                    break
-                phases = np.asarray(policy(batch), dtype=np.int32)
-                for r in range(len(chunk)):
-                    if batch.valid[r]:
-                        sets[r].append(int(phases[r]))
-                batch = pool.tick(phases)
-            for r, (seed, summary) in enumerate(zip(chunk, pool.summaries(), strict=True)):
-                trace = {
-                    f: np.array([t[k] for t in traces[r]]) for k, f in enumerate(TickBatch._fields)
-                }
-                trace["phase_set"] = np.array(sets[r], dtype=np.int32)
-                results.append(RunResult(int(seed), summary, trace))
+        queue = list(seeds)[::-1]
+        owner = [queue.pop() if queue else None for _ in range(w)]
+        seen: list[list[TickBatch]] = [[] for _ in range(w)]  # the batches where a row was valid
+        sets: list[list[int]] = [[] for _ in range(w)]
+        results: dict[int, RunResult] = {}
+        first = [s for s in owner if s is not None]
+        batch = pool.start(first, batch_size=w, faults=faults, **light)
+        while True:
+            for r, seed in enumerate(owner):
+                if seed is None or not batch.done[r]:
+                    continue
+                results[int(seed)] = _run_result(seed, pool.result(r), seen[r], sets[r], r)
+                seen[r], sets[r], owner[r] = [], [], None
+                if queue:
+                    owner[r] = queue.pop()
+                    pool.launch(r, owner[r], **light)
+            if all(s is None for s in owner):
+                break
+            phases = np.asarray(policy(batch), dtype=np.int32)
+            for r in np.flatnonzero(batch.valid):
+                seen[r].append(batch)
+                sets[r].append(int(phases[r]))
+            batch = pool.tick(phases, min_ready=min_ready)
     finally:
         if own:
             pool.close()
-    return results
+    return [results[int(s)] for s in seeds]
+
+
+def _run_result(seed, summary, batches: list[TickBatch], sets: list[int], row: int) -> RunResult:
+    trace = {f: np.array([getattr(b, f)[row] for b in batches]) for f in TickBatch._fields}
+    trace["phase_set"] = np.array(sets, dtype=np.int32)
+    return RunResult(int(seed), summary, trace)

@@ -158,7 +158,8 @@ class RunConfig:
     measure: bool = True  # False: bare stepping (benchmark baseline), no per-tick records
     # "ordered": per-vehicle values summed in vehicle.getIDList order (the published runner's
     # order); "edge": SUMO's own per-edge sums (edge.getCO2Emission / getWaitingTime), fewer calls.
-    # Both match the published traces to the same few ulps (per-vehicle CO2 already differs there).
-    measure_mode: str = "ordered"
+    # Both match the published traces to the same few ulps (per-vehicle CO2 already differs there),
+    # so the cheaper "edge" is the default.
+    measure_mode: str = "edge"
     trip_outputs: bool = True  # tripinfo (+ emissions device) and statistics for the truth
     fault: tuple[str, int] | None = None  # test hook: ("raise" | "hang" | "exit", at_tick)

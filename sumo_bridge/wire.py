@@ -20,6 +20,8 @@ PICKLED, TICK, RECORD = 1, 2, 3
 _PHASE = struct.Struct("<i")
 # time, tick, count(2), heavy(2), bus(2), idle(2), co2(2), phase_shown, weather, pending
 _RECORD = struct.Struct("<di6i4di?i")
+_CHUNK = 1 << 16  # first read of a frame
+_left: dict[int, bytes] = {}  # fd -> bytes read beyond the last frame
 
 
 def pack_record(rec: TickRecord) -> bytes:
@@ -58,8 +60,28 @@ def send_frame(fd: int, kind: int, payload: bytes) -> None:
 
 
 def recv_frame(fd: int) -> tuple[int, bytes]:
-    kind, n = HEADER.unpack(_read(fd, HEADER.size))
-    return kind, _read(fd, n) if n else b""
+    """One frame; a small frame (every per-tick message) takes a single read. Bytes read past
+    the frame (a peer that sent two frames, e.g. a tick then "close") wait for the next call."""
+    data = _left.pop(fd, b"")
+    if len(data) < HEADER.size:
+        chunk = os.read(fd, _CHUNK)
+        if not chunk:
+            raise EOFError("peer closed the pipe")
+        data += chunk
+        if len(data) < HEADER.size:
+            data += _read(fd, HEADER.size - len(data))
+    kind, n = HEADER.unpack_from(data)
+    end = HEADER.size + n
+    if len(data) < end:
+        data += _read(fd, end - len(data))
+    elif len(data) > end:
+        _left[fd] = data[end:]
+    return kind, data[HEADER.size : end]
+
+
+def forget(fd: int) -> None:
+    """Drop any bytes buffered for `fd` (its pipe is closed; the number may be reused)."""
+    _left.pop(fd, None)
 
 
 def send_obj(fd: int, obj: Any) -> None:

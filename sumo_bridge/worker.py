@@ -1,7 +1,7 @@
 """One libsumo simulation: stepping, disturbances (SPEC 3), measurement (SPEC 4), run summary.
 
 `Simulation` runs in the calling process (libsumo allows one simulation per process at a time);
-`worker_main` wraps it in a spawned worker process that speaks small typed messages over a pipe.
+`worker_main` wraps it in a spawned worker process that speaks small typed messages over two pipes.
 The step loop reproduces the published runner: while SUMO expects vehicles, step; t = time;
 weather update; accident update; on a decision tick (t == next_eval) measure and return, and the
 driver's phase is set before the next step.
@@ -13,6 +13,7 @@ import contextlib
 import ctypes
 import os
 import re
+import select
 import shutil
 import signal
 import sys
@@ -21,6 +22,8 @@ import time
 import traceback
 import xml.etree.ElementTree as ET
 from multiprocessing.connection import Connection
+
+import numpy as np
 
 from sumo_bridge import wire
 from sumo_bridge._libsumo import libsumo
@@ -295,34 +298,40 @@ def _inject(kind: str, cfg: RunConfig) -> None:
     raise ValueError(f"unknown fault kind {kind!r}")
 
 
-def _attr(data: bytes, name: bytes) -> list[float]:
-    return [float(x) for x in re.findall(rb" " + name + rb'="([^"]*)"', data)]
+# One pass over tripinfo.xml: the attributes come in SUMO's fixed order, the emissions device's
+# element right after each trip's opening tag (a trip without it is not matched and is caught by
+# the count check below).
+_TRIP = re.compile(
+    rb'departDelay="([^"]*)" arrival="([^"]*)"[^>]*waitingTime="([^"]*)"[^>]*timeLoss="([^"]*)"'
+    rb'[^>]*>\s*<emissions [^>]*CO2_abs="([^"]*)"'
+)
 
 
 def _read_truth(outdir: str) -> dict[str, float]:
-    """Trip-level truth from tripinfo (regex over the file: 4x faster than ElementTree here) and
-    the statistics output."""
+    """Trip-level truth from tripinfo (one regex pass: 10x faster than ElementTree here) and the
+    statistics output."""
     truth: dict[str, float] = {}
     with open(os.path.join(outdir, "tripinfo.xml"), "rb") as f:
         data = f.read()
     start = data.find(b"<tripinfos")
     data = data[start:] if start >= 0 else data
-    arrival = _attr(data, b"arrival")
-    wait, loss = _attr(data, b"waitingTime"), _attr(data, b"timeLoss")
-    delay, co2 = _attr(data, b"departDelay"), _attr(data, b"CO2_abs")
     n = data.count(b"<tripinfo ")
-    if not len(arrival) == len(wait) == len(loss) == len(delay) == n:
-        raise RuntimeError(f"tripinfo.xml: {n} trips but attribute counts differ; cannot read it")
+    trips = _TRIP.findall(data)
+    if len(trips) != n:
+        raise RuntimeError(
+            f"tripinfo.xml: {n} trips but {len(trips)} complete records; cannot read it"
+        )
+    delay, arrival, wait, loss, co2 = np.asarray(trips, dtype=np.float64).reshape(-1, 5).T
     truth.update(
         trips=float(n),
-        arrived=float(sum(1 for a in arrival if a >= 0)),
-        tripinfo_waiting_time_sum=sum(wait),
-        tripinfo_time_loss_sum=sum(loss),
-        tripinfo_depart_delay_sum=sum(delay),
-        tripinfo_waiting_time_mean=sum(wait) / max(n, 1),
-        tripinfo_time_loss_mean=sum(loss) / max(n, 1),
-        tripinfo_depart_delay_mean=sum(delay) / max(n, 1),
-        co2_integrated_mg=sum(co2),
+        arrived=float(np.count_nonzero(arrival >= 0)),
+        tripinfo_waiting_time_sum=float(wait.sum()),
+        tripinfo_time_loss_sum=float(loss.sum()),
+        tripinfo_depart_delay_sum=float(delay.sum()),
+        tripinfo_waiting_time_mean=float(wait.sum()) / max(n, 1),
+        tripinfo_time_loss_mean=float(loss.sum()) / max(n, 1),
+        tripinfo_depart_delay_mean=float(delay.sum()) / max(n, 1),
+        co2_integrated_mg=float(co2.sum()),
     )
     root = ET.parse(os.path.join(outdir, "statistics.xml")).getroot()
     v, tp, sf = root.find("vehicles"), root.find("teleports"), root.find("safety")
@@ -357,16 +366,30 @@ def _die_with_parent() -> None:
             os._exit(1)
 
 
-def worker_main(conn: Connection) -> None:
+def _spin_until_readable(poller: select.poll, spin_s: float) -> None:
+    """Poll without sleeping for up to `spin_s` (yielding the CPU to anything runnable): a reply
+    that comes within it is read without the cost of waking a sleeping process (large in VMs)."""
+    end = time.perf_counter() + spin_s
+    while not poller.poll(0) and time.perf_counter() < end:
+        os.sched_yield()
+
+
+def worker_main(down: Connection, up: Connection, spin_s: float = 0.0) -> None:
     """Serve one run at a time: ("start", RunConfig) | ("tick", phase) | ("replay", cfg, phases)
     | ("bare", cfg) | ("probe",) | ("close",). Replies: ("rec", TickRecord) | ("done",
     RunSummary) | ("recs", ([packed records], summary)) | ("error", traceback text) | ...
-    Frames per sumo_bridge.wire. Ctrl-C is the parent's to handle; the worker ignores SIGINT."""
+    Frames per sumo_bridge.wire: requests come on `down`, replies go on `up`. Ctrl-C is the
+    parent's to handle; the worker ignores SIGINT.
+    `spin_s`: how long to poll for the next message before sleeping (see SumoPool)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent()
-    fd = conn.fileno()
+    fd, out = down.fileno(), up.fileno()
+    poller = select.poll()
+    poller.register(fd, select.POLLIN)
     sim: Simulation | None = None
     while True:
+        if spin_s > 0 and sim is not None:
+            _spin_until_readable(poller, spin_s)
         try:
             msg = wire.decode(*wire.recv_frame(fd))
         except (EOFError, OSError):
@@ -413,9 +436,9 @@ def worker_main(conn: Connection) -> None:
                 sim = None
         try:
             if reply[0] == "rec":
-                wire.send_record(fd, reply[1])
+                wire.send_record(out, reply[1])
             else:
-                wire.send_obj(fd, reply)
+                wire.send_obj(out, reply)
         except (BrokenPipeError, OSError):
             break
         if reply[0] == "done":

@@ -9,57 +9,75 @@ import pytest
 from aifjax.traffic.controller import get_controller
 from aifjax.traffic.rule_based import RuleBasedParams
 from aifjax.traffic.sensor import SensorConfig
-from benchmarks.driver import run_chunk
+from benchmarks.driver import run_chunk, stream_runs
 from sumo_bridge.types import LEAVE_LIGHT, RunFailure, RunSummary, empty_batch
 
 
 class FakePool:
-    """W rows; seed s runs `lengths[s]` ticks with heavy NS traffic and an empty EW approach."""
+    """W rows; seed s runs `lengths[s]` ticks with heavy NS traffic and an empty EW approach.
 
-    def __init__(self, workers, lengths, failing=()):
+    `stagger`: in streaming calls (min_ready set) only every other running row moves per call,
+    the rest stay in flight (neither valid nor done), as a real pool's slower workers do.
+    """
+
+    def __init__(self, workers, lengths, failing=(), stagger=False):
         self.workers = workers
         self.lengths = lengths
         self.failing = set(failing)
+        self.stagger = stagger
         self.scenario = SimpleNamespace(
             signal=SimpleNamespace(action_phases=(0, 2)),
             disturbances=SimpleNamespace(occlusion=False),
         )
         self.sent = []  # phases passed to tick(), per call
+        self.launched = []  # (row, seed) of every launch()
+        self.calls = 0
 
-    def _batch(self):
+    def _batch(self, moved):
         b = empty_batch(self.workers)
-        for r, seed in enumerate(self.seeds):
-            done = self.t > self.lengths[seed]
+        b.done[:] = True
+        for r, (seed, t) in self.rows.items():
+            done = t > self.lengths[seed]
             b.done[r] = done
-            b.valid[r] = not done
-            b.tick[r] = min(self.t, self.lengths[seed])
+            b.valid[r] = r in moved and not done
+            b.tick[r] = min(t, self.lengths[seed])
             b.time[r] = 10.0 * b.tick[r]
             b.count[r] = (20, 0)
             b.bus[r] = (1, 0)
-            b.idle[r] = (float(self.t), 0.0)
+            b.idle[r] = (float(t), 0.0)
             b.co2[r] = (1000.0, 0.0)
-        b.done[len(self.seeds) :] = True
         return b
 
     def start(self, seeds, batch_size, initial_phase, initial_duration):
         assert batch_size == self.workers
-        self.seeds, self.t = list(seeds), 1
+        self.rows = {r: (s, 1) for r, s in enumerate(seeds)}
         self.initial = (initial_phase, initial_duration)
-        return self._batch()
+        return self._batch(set(self.rows))
 
-    def tick(self, phases):
+    def launch(self, row, seed, initial_phase, initial_duration):
+        assert self.rows.get(row, (None, 10**9))[1] > self.lengths.get(
+            self.rows.get(row, (0,))[0], 0
+        )
+        self.launched.append((row, seed))
+        self.rows[row] = (seed, 0)
+
+    def tick(self, phases, min_ready=None):
         self.sent.append(np.asarray(phases).copy())
-        self.t += 1
-        return self._batch()
+        self.calls += 1
+        running = [r for r, (s, t) in self.rows.items() if t <= self.lengths[s]]
+        moved = set(running)
+        if self.stagger and min_ready is not None:
+            moved = {r for r in running if (r + self.calls) % 2 == 0 or self.rows[r][1] == 0}
+        for r in moved:
+            s, t = self.rows[r]
+            self.rows[r] = (s, t + 1)
+        return self._batch(moved)
 
-    def summaries(self):
-        out = []
-        for s in self.seeds:
-            if s in self.failing:
-                out.append(RunFailure("fake", s, "1.25.0", "boom", "boom", 3))
-            else:
-                out.append(RunSummary("fake", s, "1.25.0", self.lengths[s], 0.0, False))
-        return out
+    def result(self, row):
+        s = self.rows[row][0]
+        if s in self.failing:
+            return RunFailure("fake", s, "1.25.0", "boom", "boom", 3)
+        return RunSummary("fake", s, "1.25.0", self.lengths[s], 0.0, False)
 
 
 def test_run_chunk__masks_finished_and_padding_rows_and_records_each_run():
@@ -98,3 +116,39 @@ def test_run_chunk__every_tick_controllers_set_the_light_at_every_live_tick(name
     sent = np.stack(pool.sent)
     assert sent.shape == (6, 2) and (sent[:4] >= 0).all()  # both rows live for 4 ticks
     assert (sent[4:, 0] >= 0).all()  # row 1 goes on; row 2's entries no longer reach a worker
+
+
+def test_stream_runs__refills_rows_and_streaming_gives_the_lockstep_outputs():
+    lengths = {1: 7, 2: 3, 3: 5, 4: 9, 5: 2}
+    controller, params = get_controller("rule_based"), RuleBasedParams()
+    lockstep = FakePool(workers=2, lengths=lengths)
+    ref = run_chunk(lockstep, controller, params, [1, 2, 3, 4, 5], SensorConfig())
+    assert [o.seed for o in ref] == [1, 2, 3, 4, 5]
+    assert [seed for _, seed in lockstep.launched] == [3, 4, 5]  # each as soon as a row is free
+    assert lockstep.launched[0] == (1, 3)  # seed 2 (row 1) ends first
+    staggered = FakePool(workers=2, lengths=lengths, stagger=True)
+    outs = list(
+        stream_runs(staggered, controller, params, [1, 2, 3, 4, 5], SensorConfig(), min_ready=1)
+    )
+    assert sorted(o.seed for o in outs) == [1, 2, 3, 4, 5]
+    by_seed = {o.seed: o for o in outs}
+    for o in ref:
+        assert len(o.ticks["tick"]) == lengths[o.seed]
+        np.testing.assert_array_equal(by_seed[o.seed].ticks["tick"], o.ticks["tick"])
+        np.testing.assert_array_equal(by_seed[o.seed].ticks["action"], o.ticks["action"])
+        np.testing.assert_array_equal(by_seed[o.seed].ticks["observed_ns"], o.ticks["observed_ns"])
+        assert by_seed[o.seed].metrics == o.metrics
+    assert staggered.calls > lockstep.calls  # rows really were in flight
+
+
+def test_stream_runs__rejects_duplicate_seeds():
+    with pytest.raises(ValueError, match="duplicates"):
+        list(
+            stream_runs(
+                FakePool(2, {1: 3}),
+                get_controller("rule_based"),
+                RuleBasedParams(),
+                [1, 1],
+                SensorConfig(),
+            )
+        )

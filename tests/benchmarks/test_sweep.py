@@ -1,6 +1,7 @@
 """The sweep end to end on real SUMO (a few short-listed runs), its resumability and executors."""
 
 import json
+import tomllib
 
 import pandas as pd
 import pytest
@@ -20,6 +21,7 @@ FAST = ["--no-timing", "--scenarios", "1", "--workers", "2"]
         (["--net", "missing.net.xml", "--routes", "missing.rou.xml"], "file not found"),
         (["--net", "x.net.xml"], "go together"),
         (["--controllers", "dqn"], "no checkpoint"),
+        (["--min-ready", "-1"], "--min-ready must be >= 0"),
     ],
 )
 def test_sweep__bad_configuration_is_a_clear_error_before_any_run(
@@ -75,11 +77,11 @@ def test_sweep__writes_results_and_resumes_skipping_finished_runs(tmp_path, caps
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_sweep__ray_executor_gives_the_local_results(tmp_path):
     import ray  # noqa: F401  (installed by `make install`: the ray extra)
+
     base = [*FAST, "--controllers", "rule_based", "aif_reference", "--seeds", "3-4"]
     assert sweep.main([*base, "--out", str(tmp_path / "local"), "--no-report"]) == 0
     assert (
-        sweep.main([*base, "--out", str(tmp_path / "ray"), "--no-report", "--executor", "ray"])
-        == 0
+        sweep.main([*base, "--out", str(tmp_path / "ray"), "--no-report", "--executor", "ray"]) == 0
     )
     cols = ["scenario", "controller", "seed", "cum_idle", "cum_co2", "bus_pct", "switches"]
     local = pd.read_parquet(tmp_path / "local" / "runs.parquet")
@@ -89,3 +91,22 @@ def test_sweep__ray_executor_gives_the_local_results(tmp_path):
     remote = remote[cols].sort_values(key).reset_index(drop=True)
     assert len(local) == 4
     pd.testing.assert_frame_equal(local, remote)
+    # streaming (rows answer out of step, decisions in batches of 1 or 3) gives the same runs
+    stream = [*base, "--workers", "3", "--min-ready", "1", "--out", str(tmp_path / "stream")]
+    assert sweep.main([*stream, "--no-report"]) == 0
+    streamed = pd.read_parquet(tmp_path / "stream" / "runs.parquet")
+    streamed = streamed[cols].sort_values(key).reset_index(drop=True)
+    pd.testing.assert_frame_equal(local, streamed)
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [({"min_ready": -1}, "min_ready must be an integer >= 0"), ({"min_ready": 3}, "cannot exceed")],
+)
+def test_sweep_config__min_ready_is_checked(changes, message):
+    from benchmarks.sweep_config import SWEEP_DIR, SweepConfigError, parse_sweep
+
+    table = tomllib.loads((SWEEP_DIR / "quick.toml").read_text())
+    table.update(workers=2, **changes)
+    with pytest.raises(SweepConfigError, match=message):
+        parse_sweep(table, "quick.toml")

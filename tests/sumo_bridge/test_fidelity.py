@@ -51,9 +51,7 @@ def _replay(scenario, rows, measure_mode):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    ("scenario", "measure_mode"), [(1, "ordered"), (1, "edge"), (2, "ordered")]
-)
+@pytest.mark.parametrize(("scenario", "measure_mode"), [(1, "edge"), (1, "ordered"), (2, "edge")])
 def test_replay__published_aif_trace_reproduced(reference_dir, scenario, measure_mode):
     # S2 adds occlusion only, a sensor effect: the SUMO side is the same as in S1
     rows, n_ticks = _published(reference_dir, scenario)

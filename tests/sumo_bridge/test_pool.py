@@ -28,6 +28,7 @@ from sumo_bridge import (
 )
 
 REPO = Path(__file__).resolve().parents[2]
+_PAPER = load_scenario("paper")
 
 
 @pytest.fixture(scope="module")
@@ -71,14 +72,9 @@ def no_orphans():
     assert _children() - before == set()
 
 
-def _alternate(chunk):
+def _alternate(batch: TickBatch):
     """Switch every 3rd tick: deterministic, exercises setPhase."""
-
-    def policy(batch: TickBatch):
-        actions = (batch.tick // 3) % 2
-        return action_phases(load_scenario("paper"), actions)
-
-    return policy
+    return action_phases(_PAPER, (batch.tick // 3) % 2)
 
 
 def _trace_of(results, seed):
@@ -131,12 +127,30 @@ def test_pool__max_time_cuts_the_run(paper):
     assert n == summary.n_ticks == 10 and last == 100.0 and summary.truncated
 
 
+def test_launch__refuses_a_running_row_and_streams_the_new_run(paper):
+    with SumoPool(paper, workers=2, max_ticks=4) as pool:
+        batch = pool.start([1], batch_size=2)
+        with pytest.raises(RuntimeError, match=r"row 0 .*still running"):
+            pool.launch(0, 2)
+        with pytest.raises(ValueError, match="already running"):
+            pool.launch(1, 1)
+        pool.launch(1, 2)  # the padding row
+        assert not batch.done[0] and batch.valid[0]
+        batch = pool.tick(np.array([-1, -1], np.int32), min_ready=2)
+        assert batch.valid.all() and list(batch.tick) == [2, 1]  # row 1's first tick arrives
+        while not pool.all_done:
+            batch = pool.tick(np.array([-1, -1], np.int32), min_ready=1)
+        assert pool.result(0).n_ticks == 4 and pool.result(1).n_ticks == 4
+        assert [s.seed for s in pool.summaries()] == [1, 2]
+
+
 def test_run_batch__more_seeds_than_workers_and_deterministic(paper):
     with SumoPool(paper, workers=2, max_ticks=30) as pool:
         first = run_batch(paper, [3, 4, 5], _alternate, pool=pool)
         pids = set(pool.worker_pids())
-        with SumoPool(paper, workers=2, max_ticks=30) as other:  # fresh processes, other rows
-            again = run_batch(paper, [4, 5, 3], _alternate, pool=other)
+        # fresh processes, other rows, streaming: rows answer out of step, seed 3 refills a row
+        with SumoPool(paper, workers=2, max_ticks=30) as other:
+            again = run_batch(paper, [4, 5, 3], _alternate, pool=other, min_ready=1)
             assert pids.isdisjoint(other.worker_pids())
     assert [r.seed for r in first] == [3, 4, 5]
     for r in first:
@@ -195,7 +209,7 @@ def test_pool__hang_times_out_and_is_retried(paper):
 def test_pool__worker_killed_mid_run_is_replaced(paper):
     with SumoPool(paper, workers=2, max_ticks=20) as pool:
         clean = run_batch(paper, [5, 6], _alternate, pool=pool)
-        policy = _alternate(None)
+        policy = _alternate
         batch = pool.start([5, 6])
         rows = [[batch.idle[i].copy()] for i in range(2)]
         for k in range(19):
