@@ -67,10 +67,16 @@ def reference_preference(model: TrafficModel) -> Array:
     return l / jnp.abs(jnp.min(l))
 
 
+def log_clip(x: Array) -> Array:
+    """log c(x), c = clip(., 1e-6, 1): the log terms of SPEC 6.2's KL."""
+    return jnp.log(jnp.clip(x, _CLIP, 1.0))
+
+
 def one_step(
-    belief: Array, comparison: Array, weights: Array, l: Array, trans: Array, lam: Array
-) -> tuple[Array, Array, Array, Array]:
-    """SPEC 6.2 step 3 for both actions: returns (E (A,), g (A, D, S), PV (A,), KL (A,))."""
+    belief: Array, log_cq: Array, weights: Array, l: Array, trans: Array, lam: Array
+) -> tuple[Array, Array, Array, Array, Array]:
+    """SPEC 6.2 step 3 for both actions, with the comparison belief given as log c(q) (D, S):
+    returns (E (A,), g (A, D, S), PV (A,), KL (A,), log c(g) (A, D, S))."""
     g = jnp.einsum("ds,adst->adt", belief, trans)
     s = g @ l  # (A, D)
     w_ns, w_ew = weights[0], weights[1]
@@ -80,24 +86,29 @@ def one_step(
     norm = jnp.abs(pv_ns + pv_ew + _GUARD)
     pv = jnp.stack([pv_ns / norm, pv_ew / norm])
     cg = jnp.clip(g, _CLIP, 1.0)
-    cq = jnp.clip(comparison, _CLIP, 1.0)
-    kl = jnp.sum(cg * (jnp.log(cg) - jnp.log(cq)[None]), axis=(1, 2))
+    log_cg = jnp.log(cg)
+    kl = jnp.sum(cg * (log_cg - log_cq[None]), axis=(1, 2))
     kl = kl / jnp.abs(kl[0] + kl[1] + _GUARD)
-    return -pv - lam * kl, g, pv, kl
+    return -pv - lam * kl, g, pv, kl, log_cg
 
 
 def score_fn(params: tuple[Array, Array, Array, Array], belief: Array, aux: tuple[Array, Array]):
     """SPEC 6.2 step 3 as an `aifjax.ScoreFn`: params = (l, trans, count_means, lam), belief = b,
-    aux = (q, w); the next step's b = q = normalise(g^a) and w = (b_NS . MEANS[:, 0], ...)."""
+    aux = (log c(q), w); the next step's b = q = normalise(g^a) and w = (b_NS . MEANS[:, 0], ...).
+
+    The next log c(q) is this step's log c(g^a): g^a's rows sum to 1 up to rounding (b is
+    normalised, T stochastic), so normalising changes them by an ulp at most; reusing the logs
+    saves a third of the rollout's logarithms (its main cost on CPU). Decisions are checked against
+    the published traces (0 mismatches)."""
     l, trans, count_means, lam = params
-    comparison, weights = aux
-    e, g, pv, kl = one_step(belief, comparison, weights, l, trans, lam)
+    log_cq, weights = aux
+    e, g, pv, kl, log_cg = one_step(belief, log_cq, weights, l, trans, lam)
     nxt = g / jnp.sum(g, axis=2, keepdims=True)  # (A, D, S)
     return ax.OneStep(
         g=e,
         components=ax.EFEComponents(pv=pv, ev=kl, g=e),
         next_belief=nxt,
-        next_aux=(nxt, nxt @ count_means),
+        next_aux=(log_cg, nxt @ count_means),
     )
 
 
@@ -113,7 +124,7 @@ def rollout(
     params = (reference_preference(model), transitions(model), model.means[:, 0], model.lam)
     cfg = ax.RolloutConfig(horizon=horizon, lagged=True)
     discounts = model.gamma ** jnp.arange(horizon)  # gamma is a model leaf, not structure
-    return ax.greedy_efe(score_fn, cfg, params, posterior, (prior, weights), 2, discounts)
+    return ax.greedy_efe(score_fn, cfg, params, posterior, (log_clip(prior), weights), 2, discounts)
 
 
 def posterior(model: TrafficModel, prior: Array, obs: Observation) -> Array:
@@ -159,7 +170,7 @@ def make_aif_reference(horizon: int = 500) -> Controller:
         action = jnp.where(G[0] <= G[1], ACTION_NS_GREEN, ACTION_EW_GREEN).astype(jnp.int32)
         trans = transitions(params)
         l = reference_preference(params)
-        _, g, pv0, kl0 = one_step(r, state.prior, weights, l, trans, params.lam)
+        _, g, pv0, kl0, _ = one_step(r, log_clip(state.prior), weights, l, trans, params.lam)
         predicted = g / jnp.sum(g, axis=2, keepdims=True)
         nxt = predicted[action]
         trace = AIFTrace(
