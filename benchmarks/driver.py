@@ -1,10 +1,11 @@
-"""The lockstep driver: SUMO worker pool -> sensor channel -> batched controller -> lights.
+"""The driver: SUMO worker pool -> sensor channel -> batched controller -> lights.
 
-A plain Python loop over decision ticks (STYLE "The data flow"). Per tick, the pool's numpy batch
-of true measurements goes to JAX, the sensor channel draws the noisy counts with keys derived from
-(seed, tick), the controller's `step` runs vmapped over the batch (params shared, `in_axes=None`)
-in one jitted call, and the decided actions go back to the pool as SUMO phase indices. Rows whose
-runs have ended keep their state (masked), so every tick has the same shapes and compiles once.
+A plain Python loop over pool batches (STYLE "The data flow"). Per batch, the rows with a fresh
+tick go to JAX as numpy arrays, the sensor channel draws the noisy counts with keys derived from
+(seed, tick), the controller's `step` runs vmapped over those rows (params shared, `in_axes=None`)
+in one jitted call, padded to a fixed size so it compiles once per size, and the decided actions
+go back to the pool as SUMO phase indices. Rows whose runs have ended, or that are still stepping
+(streaming, `min_ready`), keep their state; a row whose run ends starts the next seed at once.
 """
 
 from __future__ import annotations
