@@ -195,6 +195,21 @@ def test_pool__crash_twice_records_failure_and_others_finish(paper):
     assert len(errors) == 2
 
 
+def test_pool__streaming_hang_is_detected_while_the_other_row_goes_on(paper):
+    with SumoPool(paper, workers=2, max_ticks=12) as clean_pool:
+        clean = run_batch(paper, [3, 4], _alternate, pool=clean_pool)
+    with SumoPool(paper, workers=2, timeout_s=2.0, max_ticks=12) as pool:
+        hung = run_batch(
+            paper, [3, 4], _alternate, pool=pool, min_ready=1, faults={0: ("hang", 2, 1)}
+        )
+        errors = pool.errors
+    assert len(errors) == 1 and "hung" in str(errors[0]) and "seed 3" in str(errors[0])
+    assert hung[0].summary.retried and not hung[1].summary.retried
+    for a, b in zip(clean, hung, strict=True):
+        for key, value in a.trace.items():
+            np.testing.assert_array_equal(value, b.trace[key], err_msg=key)
+
+
 def test_pool__hang_times_out_and_is_retried(paper):
     with SumoPool(paper, workers=1, timeout_s=2.0, max_ticks=6) as pool:
         t0 = time.monotonic()
