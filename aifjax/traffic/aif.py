@@ -147,7 +147,7 @@ def policy_value(
 
     zero = jnp.zeros((), posterior.dtype)
     init = _Carry(posterior, weights, jnp.asarray(0, jnp.int32), zero, zero)
-    out, _ = jax.lax.scan(body, init, (jnp.arange(horizon), padded))
+    out, _ = jax.lax.scan(body, init, (jnp.arange(horizon), padded), unroll=4)
     return out.pv, out.ev
 
 

@@ -122,7 +122,7 @@ def rollout(
     """SPEC 6.2 step 4 for both first actions, on the core's greedy rollout: the applied action
     after the first is the argmin of the previous step's scores (``lagged``), ties to NS."""
     params = (reference_preference(model), transitions(model), model.means[:, 0], model.lam)
-    cfg = ax.RolloutConfig(horizon=horizon, lagged=True)
+    cfg = ax.RolloutConfig(horizon=horizon, lagged=True, unroll=4)
     discounts = model.gamma ** jnp.arange(horizon)  # gamma is a model leaf, not structure
     return ax.greedy_efe(score_fn, cfg, params, posterior, (log_clip(prior), weights), 2, discounts)
 
