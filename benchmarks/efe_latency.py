@@ -11,6 +11,9 @@ rollout of H = 500 with gamma = 0.99 for each first action, float64. Cases, all 
 - ``aif_decision_paper``: the paper-faithful decision (SPEC 6.3: exact log-space filtering,
   G = -(PV + 0.5 EV) with Eq. 7 preferences, load-share weights and the pairwise-distance
   information gain), aifjax only.
+- ``aif_reference_controller``: the shipped controller ``aifjax.traffic`` ``aif_reference`` (the
+  same decision from its model file, with its carried prior and full decision trace), aifjax only,
+  at the same batch sizes; printed beside the numpy loop for information (no target).
 - ``floor``: an empty jitted function on the same inputs (the dispatch floor).
 - ``categorical_step_depth{1,3}``: infer states + plan (exhaustive policies of depth 1 and 3) +
   select an action on a categorical model of equal size (2 x 6 states, 6 outcomes per factor,
@@ -278,6 +281,22 @@ def paper_decision(params, prior, obs, horizon: int = HORIZON, how="dot"):
     return jnp.argmin(r.g).astype(jnp.int32), r.g
 
 
+def _reference_controller(horizon: int):
+    """The shipped SPEC 6.2 controller and its model (configs/models/paper.toml), float64."""
+    from aifjax.traffic.controller import get_controller
+    from benchmarks.common import controller_and_params
+
+    _, model = controller_and_params("aif_reference")
+    return get_controller("aif_reference", horizon=horizon), model
+
+
+def _observation(obs):
+    """(B, D, 3) benchmark observations (count, CO2 in g/s, buses) as a traffic `Observation`."""
+    from aifjax.traffic.types import Observation
+
+    return Observation(obs[..., 0], obs[..., 1] * 1000.0, obs[..., 2])
+
+
 # ---------------------------------------------------------------- categorical (pymdp-sized)
 
 
@@ -487,6 +506,10 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
         return jax.jit(jax.vmap(one, in_axes=(None, 0, 0)))
 
     floor_fn = jax.jit(lambda p, pr, o: pr)
+    controller, model = _reference_controller(horizon)
+    ctrl_fn = jax.jit(
+        jax.vmap(lambda p, s, o: controller.step(p, s, o, None), in_axes=(None, 0, 0))
+    )
     for batch in batches:
         prior = jnp.asarray(np.broadcast_to(INITIAL, (batch, 2, 6)))
         counts = np.stack(
@@ -501,6 +524,10 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
         add("aifjax", "aif_decision_reference", batch, us, c, how)
         c, us = time_jax(paper_fn(how), (paper, prior, obs), repeats)
         add("aifjax", "aif_decision_paper", batch, us, c, how)
+        state = jax.vmap(lambda _: controller.init(model))(jnp.arange(batch))
+        o = _observation(obs)
+        c, us = time_jax(ctrl_fn, (model, state, o), repeats)
+        add("aifjax", "aif_reference_controller", batch, us, c)
     obs1 = np.array([[12.0, 30.0, 1.0], [25.0, 55.0, 2.0]])
     prior1 = np.stack([INITIAL, INITIAL])
     pref = np.asarray(ref.pref)
@@ -539,6 +566,13 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
                 add("pymdp", name, batch, us, c)
 
     ratios = compute_ratios(cases)
+    numpy_us = next(c for c in cases if c["impl"] == "numpy")["us_per_decision"]
+    for c in cases:
+        if c["name"] == "aif_reference_controller":
+            log(
+                f"information: aif_reference controller vs numpy at batch {c['batch']}: "
+                f"{numpy_us / c['us_per_decision']:.1f}x on medians"
+            )
     for r in ratios:
         status = "met" if r["met"] else "NOT met"
         log(
