@@ -11,7 +11,6 @@ go back to the pool as SUMO phase indices. Rows whose runs have ended, or that a
 from __future__ import annotations
 
 import functools
-from collections import deque
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -25,7 +24,7 @@ from aifjax.traffic.sensor import SensorConfig, observe, tick_keys
 from aifjax.traffic.types import Measurement
 from benchmarks.common import PHASE_OF_ACTION
 from benchmarks.metrics import run_metrics
-from sumo_bridge.pool import SumoPool, action_phases
+from sumo_bridge.pool import RowFeeder, SumoPool, action_phases
 from sumo_bridge.scenario import Scenario
 from sumo_bridge.types import RunFailure, RunSummary, TickBatch
 
@@ -151,44 +150,37 @@ def stream_runs(
     own ticks, so the outputs are the same either way.
     """
     w = pool.workers
-    if len(set(int(s) for s in seeds)) != len(seeds):
-        raise ValueError(f"seeds: duplicates in {list(seeds)}")
-    if not seeds:
-        return
-    queue = deque(int(s) for s in seeds)
-    owner: list[int | None] = [queue.popleft() if queue else None for _ in range(w)]
-    first = [s for s in owner if s is not None]
-    fresh_state = jax.vmap(lambda _: controller.init(params))(jnp.arange(w))
-    state = fresh_state
-    roots_of = np.asarray([s if s is not None else first[-1] for s in owner], dtype=np.uint32)
-    roots = jax.vmap(jax.random.key)(jnp.asarray(roots_of))
-    decide = _decide_fn(controller, sensor)
     light = dict(
         initial_phase=int(pool.scenario.signal.action_phases[controller.initial_action]),
         initial_duration=INITIAL_DURATION_S.get(controller.name),
     )
-    batch = pool.start(first, batch_size=w, **light)
+    feeder = RowFeeder(pool, seeds, **light)
+    if not seeds:
+        return
+    owner = feeder.owner
+    fresh_state = jax.vmap(lambda _: controller.init(params))(jnp.arange(w))
+    state = fresh_state
+    pad = feeder.first[-1]
+    roots_of = np.asarray([s if s is not None else pad for s in owner], dtype=np.uint32)
+    roots = jax.vmap(jax.random.key)(jnp.asarray(roots_of))
+    decide = _decide_fn(controller, sensor)
+    batch = pool.start(feeder.first, batch_size=w, **light)
     logged = np.full(w, controller.initial_action, dtype=np.int32)
     ticks: list[list[tuple[dict, int]]] = [[] for _ in range(w)]  # (record, position) per row
     table = np.asarray(PHASE_OF_ACTION, np.int32)
     sizes = _decision_sizes(w, min_ready)
     while True:
-        reset = np.zeros(w, bool)
-        for r in range(w):
-            seed = owner[r]
-            if seed is None or not batch.done[r]:
-                continue
-            yield _output(seed, pool.result(r), ticks[r])
-            ticks[r], owner[r] = [], None
-            if queue:
-                owner[r] = queue.popleft()
-                pool.launch(r, owner[r], **light)
-                reset[r] = True
-        if all(s is None for s in owner):
+        ended, launched = feeder.turn_over(batch)
+        for r, seed, summary in ended:
+            yield _output(seed, summary, ticks[r])
+            ticks[r] = []
+        if feeder.finished:
             return
-        if reset.any():  # the new runs' rows start from the controller's initial state
+        if launched:  # the new runs' rows start from the controller's initial state
+            reset = np.zeros(w, bool)
+            reset[launched] = True
             state = _where_rows(reset, fresh_state, state)
-            roots_of[reset] = [owner[r] for r in np.flatnonzero(reset)]
+            roots_of[reset] = [owner[r] for r in launched]
             roots = jax.vmap(jax.random.key)(jnp.asarray(roots_of))
             logged[reset] = controller.initial_action
         fresh = np.flatnonzero(batch.valid)

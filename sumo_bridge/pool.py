@@ -41,6 +41,7 @@ import select
 import sys
 import time
 import weakref
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from multiprocessing.connection import Connection, wait
@@ -638,6 +639,45 @@ class RunResult:
 Policy = Callable[[TickBatch], np.ndarray]
 
 
+class RowFeeder:
+    """Which seed each batch row of a streamed pool runs, and the seeds still to start.
+
+    `first` goes to `pool.start(first, batch_size=pool.workers, ...)`; after each batch,
+    `turn_over(batch)` collects the runs that ended and launches the next seed in each freed row.
+    """
+
+    def __init__(self, pool: SumoPool, seeds: Sequence[int], **light: Any):
+        if len(set(int(s) for s in seeds)) != len(seeds):
+            raise ValueError(f"seeds: duplicates in {list(seeds)}")
+        self.pool, self.light = pool, light
+        self.queue = deque(int(s) for s in seeds)
+        self.owner: list[int | None] = [
+            self.queue.popleft() if self.queue else None for _ in range(pool.workers)
+        ]
+        self.first = [s for s in self.owner if s is not None]
+
+    @property
+    def finished(self) -> bool:
+        return all(s is None for s in self.owner)
+
+    def turn_over(
+        self, batch: TickBatch
+    ) -> tuple[list[tuple[int, int, RunSummary | RunFailure]], list[int]]:
+        """(row, seed, result) of each run that has ended in `batch`, and the rows where the next
+        seed was launched (their new seeds are in `owner`)."""
+        ended, launched = [], []
+        for r, seed in enumerate(self.owner):
+            if seed is None or not batch.done[r]:
+                continue
+            ended.append((r, seed, self.pool.result(r)))
+            self.owner[r] = None
+            if self.queue:
+                self.owner[r] = self.queue.popleft()
+                self.pool.launch(r, self.owner[r], **self.light)
+                launched.append(r)
+        return ended, launched
+
+
 def run_batch(
     scenario: Scenario,
     seeds: Sequence[int],
@@ -661,23 +701,16 @@ def run_batch(
     pool = pool or SumoPool(scenario, workers=workers, timeout_s=timeout_s)
     try:
         w = pool.workers
-        queue = list(seeds)[::-1]
-        owner = [queue.pop() if queue else None for _ in range(w)]
+        feeder = RowFeeder(pool, seeds, **light)
         seen: list[list[TickBatch]] = [[] for _ in range(w)]  # the batches where a row was valid
         sets: list[list[int]] = [[] for _ in range(w)]
         results: dict[int, RunResult] = {}
-        first = [s for s in owner if s is not None]
-        batch = pool.start(first, batch_size=w, faults=faults, **light)
+        batch = pool.start(feeder.first, batch_size=w, faults=faults, **light)
         while True:
-            for r, seed in enumerate(owner):
-                if seed is None or not batch.done[r]:
-                    continue
-                results[int(seed)] = _run_result(seed, pool.result(r), seen[r], sets[r], r)
-                seen[r], sets[r], owner[r] = [], [], None
-                if queue:
-                    owner[r] = queue.pop()
-                    pool.launch(r, owner[r], **light)
-            if all(s is None for s in owner):
+            for r, seed, summary in feeder.turn_over(batch)[0]:
+                results[seed] = _run_result(seed, summary, seen[r], sets[r], r)
+                seen[r], sets[r] = [], []
+            if feeder.finished:
                 break
             phases = np.asarray(policy(batch), dtype=np.int32)
             for r in np.flatnonzero(batch.valid):
