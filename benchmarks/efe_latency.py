@@ -8,6 +8,9 @@ rollout of H = 500 with gamma = 0.99 for each first action, float64. Cases, all 
   and the lagged greedy choice), in aifjax (a ``greedy_efe`` with a plug-in ``ScoreFn``) at batch
   1, 8, 64, 512, and as a plain numpy loop the way the published implementation runs it (Python
   loop over the 500 steps, numpy matmuls, ``scipy.stats.multivariate_normal`` for the posterior).
+  The rollouts stop scoring once their carry repeats exactly (``RolloutConfig.cycle``: period 4
+  after ~160 steps here; the same actions and G to rounding); ``..._every_step`` scores all 500
+  steps (aifjax only, for information).
 - ``aif_decision_paper``: the paper-faithful decision (SPEC 6.3: exact log-space filtering,
   G = -(PV + 0.5 EV) with Eq. 7 preferences, load-share weights and the pairwise-distance
   information gain), aifjax only.
@@ -73,6 +76,7 @@ T_GREEN_EW[5] = (0, 0, 0, 0.30, 0.50, 0.20)
 INITIAL = np.array([0.5, 0.4, 0.08, 0.01, 0.01, 0.0])
 PREF_MEAN = np.array([5.0, 14.0, 0.0])
 HORIZON, GAMMA, LAM = 500, 0.99, 0.5
+CYCLE_FROM = 176  # first check for a repeating carry (RolloutConfig.cycle_from)
 GREEN, RED = 0, 1
 
 # Targets of the issue (ratios within one run).
@@ -226,8 +230,25 @@ def reference_score_fn(how: str = "dot"):
     return score
 
 
-def reference_decision(params: ReferenceParams, prior, obs, horizon: int = HORIZON, how="dot"):
-    """SPEC 6.2 steps 2-5 in aifjax: (action, G (A,))."""
+def rollout_config(horizon: int, cycle: bool, lagged: bool) -> Any:
+    """The benchmark's rollout; ``cycle``: stop scoring once the carry repeats exactly
+    (``RolloutConfig.cycle``; same actions, sums equal to rounding)."""
+    import aifjax as ax
+
+    return ax.RolloutConfig(
+        horizon=horizon,
+        gamma=GAMMA,
+        lagged=lagged,
+        unroll=5,
+        cycle=8 if cycle else 0,
+        cycle_from=CYCLE_FROM,
+    )
+
+
+def reference_decision(
+    params: ReferenceParams, prior, obs, horizon: int = HORIZON, how="dot", cycle: bool = True
+):
+    """SPEC 6.2 steps 2-5 in aifjax: (action, G (A,), steps scored per rollout (A,))."""
     import jax
     import jax.numpy as jnp
 
@@ -237,9 +258,9 @@ def reference_decision(params: ReferenceParams, prior, obs, horizon: int = HORIZ
     z = logs + jnp.log(prior + 1e-300)
     z = jnp.exp(z - jnp.max(z, axis=-1, keepdims=True))
     post = z / jnp.sum(z, axis=-1, keepdims=True)
-    cfg = ax.RolloutConfig(horizon=horizon, gamma=GAMMA, lagged=True, unroll=5)
+    cfg = rollout_config(horizon, cycle, lagged=True)
     r = ax.greedy_efe(reference_score_fn(how), cfg, params, post, (prior, obs[:, 0]), 2)
-    return jnp.argmin(r.g).astype(jnp.int32), r.g
+    return jnp.argmin(r.g).astype(jnp.int32), r.g, r.scored
 
 
 def paper_model(means: np.ndarray, sigmas: np.ndarray):
@@ -276,7 +297,7 @@ def paper_decision(params, prior, obs, horizon: int = HORIZON, how="dot"):
     post = ax.infer_states(model, prior, obs)
     counts = obs[:, 0]
     shares = counts / jnp.maximum(jnp.sum(counts), 1e-12)
-    cfg = ax.RolloutConfig(horizon=horizon, gamma=GAMMA, unroll=5)
+    cfg = rollout_config(horizon, cycle=True, lagged=False)
     r = ax.greedy_efe(paper_score_fn(how), cfg, params, post, shares, 2)
     return jnp.argmin(r.g).astype(jnp.int32), r.g
 
@@ -497,8 +518,8 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
         # fewer kernels per step for one unbatched decision; matmul kernels once batched
         return "fused" if batch == 1 else "dot"
 
-    def ref_fn(how: str):
-        one = lambda p, pr, o: reference_decision(p, pr, o, horizon, how)  # noqa: E731
+    def ref_fn(how: str, cycle: bool = True):
+        one = lambda p, pr, o: reference_decision(p, pr, o, horizon, how, cycle)  # noqa: E731
         return jax.jit(jax.vmap(one, in_axes=(None, 0, 0)))
 
     def paper_fn(how: str):
@@ -520,8 +541,13 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
         c, us = time_jax(floor_fn, (ref, prior, obs), repeats)
         add("floor", "floor", batch, us, c)
         how = variant(batch)
-        c, us = time_jax(ref_fn(how), (ref, prior, obs), repeats)
+        fn = ref_fn(how)
+        c, us = time_jax(fn, (ref, prior, obs), repeats)
         add("aifjax", "aif_decision_reference", batch, us, c, how)
+        scored = np.asarray(fn(ref, prior, obs)[2])
+        log(f"  steps scored per rollout: median {np.median(scored):.0f} of {horizon}")
+        c, us = time_jax(ref_fn(how, cycle=False), (ref, prior, obs), repeats)
+        add("aifjax", "aif_decision_reference_every_step", batch, us, c, how)
         c, us = time_jax(paper_fn(how), (paper, prior, obs), repeats)
         add("aifjax", "aif_decision_paper", batch, us, c, how)
         state = jax.vmap(lambda _: controller.init(model))(jnp.arange(batch))

@@ -32,6 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import aifjax as ax
 from aifjax.epistemic import gaussian_mi_table, kernel_mixture_mi
 from aifjax.filtering import log_predict, log_update
 from aifjax.observation import mvn_log_pdf
@@ -109,12 +110,17 @@ def _nonzero(x: Array) -> Array:
     return jnp.where(x > 0, x, 1.0)
 
 
-class _Carry(NamedTuple):
-    belief: Array
-    weights: Array
-    greedy: Array
-    pv: Array
-    ev: Array
+def score_fn(rescale: bool) -> ax.ScoreFn:
+    """The one-step scoring as an ``aifjax.ScoreFn``: params = Planner, belief (D, S), aux = the
+    weights w (D,); components (PV, EV); the next weights: expected counts q . MEANS[:, 0]."""
+
+    def score(p: Planner, belief: Array, weights: Array) -> ax.OneStep:
+        pv, ev, q = one_step_terms(p, belief, weights, rescale)
+        return ax.OneStep(
+            g=-(pv + p.lam * ev), components=(pv, ev), next_belief=q, next_aux=q @ p.count_means
+        )
+
+    return score
 
 
 def policy_value(
@@ -125,30 +131,13 @@ def policy_value(
     horizon: int,
     rescale: bool,
 ) -> tuple[Array, Array]:
-    """Discounted (PV sum, EV sum) of the policy ``prefix`` (k,) + greedy continuation."""
-    depth = prefix.shape[0]
-    padded = jnp.concatenate([prefix, jnp.zeros((horizon - depth,), jnp.int32)])
-
-    def body(c: _Carry, xs: tuple[Array, Array]) -> tuple[_Carry, None]:
-        t, fixed = xs
-        pv, ev, q = one_step_terms(p, c.belief, c.weights, rescale)
-        a = jnp.where(t < depth, fixed, c.greedy)
-        g_step = -(pv + p.lam * ev)
-        greedy = jnp.where(g_step[0] <= g_step[1], ACTION_NS_GREEN, ACTION_EW_GREEN)
-        disc = p.gamma**t
-        nxt = q[a]
-        return _Carry(
-            belief=nxt,
-            weights=nxt @ p.count_means,
-            greedy=greedy.astype(jnp.int32),
-            pv=c.pv + disc * pv[a],
-            ev=c.ev + disc * ev[a],
-        ), None
-
-    zero = jnp.zeros((), posterior.dtype)
-    init = _Carry(posterior, weights, jnp.asarray(0, jnp.int32), zero, zero)
-    out, _ = jax.lax.scan(body, init, (jnp.arange(horizon), padded), unroll=4)
-    return out.pv, out.ev
+    """Discounted (PV sum, EV sum) of the policy ``prefix`` (k,) + greedy continuation: the
+    core's lagged greedy rollout (the greedy action at step t is the least-G action of step t-1),
+    which stops scoring once its carry repeats (``RolloutConfig.cycle``)."""
+    cfg = ax.RolloutConfig(horizon=horizon, lagged=True, unroll=4, cycle=8, cycle_from=176)
+    discounts = p.gamma ** jnp.arange(horizon)
+    out = ax.greedy_rollout(score_fn(rescale), cfg, p, posterior, weights, prefix, discounts)
+    return out.components
 
 
 def filter_posterior(model: TrafficModel, log_prior: Array, obs: Observation) -> Array:

@@ -122,7 +122,8 @@ def rollout(
     """SPEC 6.2 step 4 for both first actions, on the core's greedy rollout: the applied action
     after the first is the argmin of the previous step's scores (``lagged``), ties to NS."""
     params = (reference_preference(model), transitions(model), model.means[:, 0], model.lam)
-    cfg = ax.RolloutConfig(horizon=horizon, lagged=True, unroll=4)
+    # the rollout's carry repeats with period 4 after ~160 steps (paper model): checked from 176
+    cfg = ax.RolloutConfig(horizon=horizon, lagged=True, unroll=4, cycle=8, cycle_from=176)
     discounts = model.gamma ** jnp.arange(horizon)  # gamma is a model leaf, not structure
     return ax.greedy_efe(score_fn, cfg, params, posterior, (log_clip(prior), weights), 2, discounts)
 

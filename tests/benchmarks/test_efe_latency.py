@@ -70,11 +70,25 @@ def test_reference_decision__aifjax_equals_the_numpy_loop(how):
             [[rng.uniform(0, 30), rng.uniform(5, 60), rng.integers(0, 3)] for _ in range(2)]
         )
         a_np, g_np = bench.numpy_reference_decision(means, sigmas, pref, prior, obs, 60)
-        a_jx, g_jx = decide(params, jnp.asarray(prior), jnp.asarray(obs))
+        a_jx, g_jx, _ = decide(params, jnp.asarray(prior), jnp.asarray(obs))
         np.testing.assert_allclose(g_jx, g_np, rtol=1e-9)
         assert int(a_jx) == a_np
         # carry a different prior into the next case
         prior = rng.dirichlet(np.ones(6), size=2)
+
+
+def test_reference_decision__full_horizon_stops_scoring_early_and_equals_the_numpy_loop():
+    means, sigmas, _ = bench.paper_params()
+    params = bench.reference_params(means, sigmas)
+    pref = np.asarray(params.pref)
+    prior = np.stack([bench.INITIAL, bench.INITIAL])
+    obs = np.array([[12.0, 30.0, 1.0], [25.0, 55.0, 2.0]])
+    a_np, g_np = bench.numpy_reference_decision(means, sigmas, pref, prior, obs, bench.HORIZON)
+    decide = jax.jit(lambda p, pr, o: bench.reference_decision(p, pr, o))
+    a_jx, g_jx, scored = decide(params, jnp.asarray(prior), jnp.asarray(obs))
+    np.testing.assert_allclose(g_jx, g_np, rtol=1e-9)
+    assert int(a_jx) == a_np
+    assert int(np.max(scored)) < bench.HORIZON // 2  # the repeating carry was found
 
 
 def test_paper_decision__returns_finite_efe_per_first_action():

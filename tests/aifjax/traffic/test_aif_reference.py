@@ -10,7 +10,10 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
+import aifjax as ax
+from aifjax.traffic import aif_reference as R
 from aifjax.traffic.controller import get_controller
+from aifjax.traffic.model import transitions
 from aifjax.traffic.replay import replay
 from aifjax.traffic.types import Observation
 from benchmarks.common import load_model, read_traces, stack_runs
@@ -131,6 +134,29 @@ def test_step__jit_equals_no_jit_and_vmap_equals_loop(spec):
     eager = controller.step(spec.model, controller.init(spec.model), obs_i, keys[2])
     assert int(eager[1]) == int(single[1])
     np.testing.assert_allclose(eager[2].G, single[2].G, rtol=1e-12)
+
+
+def test_rollout__stops_scoring_at_its_cycle_and_matches_the_plain_scan(spec):
+    # The paper model's rollouts repeat exactly (period 4) after ~160 steps; the controller's
+    # rollout then stops scoring: same actions, sums equal to rounding, far fewer steps scored.
+    model = spec.model
+    rng = np.random.default_rng(5)
+    post = jnp.asarray(rng.dirichlet(np.ones(6), (16, 2)))
+    prior = jnp.asarray(rng.dirichlet(np.ones(6), (16, 2)))
+    weights = jnp.asarray(rng.integers(0, 30, (16, 2)).astype(np.float64))
+    got = jax.jit(jax.vmap(lambda b, q, w: R.rollout(model, b, q, w, 500)))(post, prior, weights)
+    params = (R.reference_preference(model), transitions(model), model.means[:, 0], model.lam)
+    plain = ax.RolloutConfig(horizon=500, lagged=True)
+    discounts = model.gamma ** jnp.arange(500)
+
+    def full(b, q, w):
+        return ax.greedy_efe(R.score_fn, plain, params, b, (R.log_clip(q), w), 2, discounts)
+
+    want = jax.jit(jax.vmap(full))(post, prior, weights)
+    np.testing.assert_array_equal(got.actions, want.actions)
+    np.testing.assert_allclose(got.g, want.g, rtol=1e-13)
+    np.testing.assert_allclose(got.components.ev, want.components.ev, rtol=1e-13)
+    assert int(np.max(got.scored)) <= 200 and int(np.min(want.scored)) == 500
 
 
 def _replay_file(path, spec, horizon):
