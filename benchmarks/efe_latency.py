@@ -26,7 +26,9 @@ rollout of H = 500 with gamma = 0.99 for each first action, float64. Cases, all 
   ``..._full_trace`` times aifjax returning its whole ``AgentTrace`` (aifjax only).
 
 Compile time is reported apart; each figure is the median of repeated calls with
-``block_until_ready``. Ratios against the baselines are computed from this one run.
+``block_until_ready``. Ratios against the baselines are computed from this one run. The whole run
+is pinned to one core by default (``--cpus``; see ``pin_cpus``), ``--cpus all`` leaves it as
+started.
 """
 
 from __future__ import annotations
@@ -433,6 +435,7 @@ def machine_info() -> dict[str, Any]:
         "pymdp": pymdp_version,
         "jax_device": str(jax.devices()[0].device_kind),
         "x64": bool(jax.config.jax_enable_x64),
+        "cpu_affinity": sorted(os.sched_getaffinity(0)),
     }
 
 
@@ -609,15 +612,48 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
     return {"machine": machine, "cases": cases, "ratios": ratios}
 
 
+def pin_cpus(spec: str) -> set[int]:
+    """Set this process's CPU affinity before JAX starts its threads: JAX's CPU runtime hands each
+    call between threads, and a hand-off across cores (a wake-up on another vCPU) costs tens of
+    microseconds in a VM, more than a small decision itself; on one core every implementation
+    (numpy, pymdp, aifjax) runs with the same cheap hand-offs. Returns the cores used."""
+    allowed = sorted(os.sched_getaffinity(0))
+    if spec == "all":
+        return set(allowed)
+    if spec == "one":
+        cpus = {allowed[0]}
+    else:
+        try:
+            cpus = {int(c) for c in spec.split(",") if c.strip()}
+        except ValueError:
+            msg = f"--cpus: expected 'one', 'all' or core ids like 0,1; got {spec!r}"
+            raise SystemExit(msg) from None
+        if not cpus or not cpus <= set(allowed):
+            raise SystemExit(f"--cpus: {sorted(cpus)} not within the allowed cores {allowed}")
+    os.sched_setaffinity(0, cpus)
+    return cpus
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
     parser.add_argument("--quick", action="store_true", help="tiny settings (for tests)")
+    parser.add_argument(
+        "--cpus",
+        default="one",
+        help="CPU affinity of the whole run (every implementation): 'one' (default: the first "
+        "allowed core), 'all' (as started), or a comma list of core ids",
+    )
     args = parser.parse_args(argv)
+    started = os.sched_getaffinity(0)
+    pin_cpus(args.cpus)
     import jax
 
     jax.config.update("jax_enable_x64", True)  # the paper-size decision is float64
-    result = run(quick=args.quick)
+    try:
+        result = run(quick=args.quick)
+    finally:
+        os.sched_setaffinity(0, started)  # a caller in this process (a test) keeps its cores
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2))

@@ -2,6 +2,7 @@
 computation (not timing assertions)."""
 
 import json
+import os
 
 import jax
 import jax.numpy as jnp
@@ -13,10 +14,13 @@ from benchmarks import efe_latency as bench
 
 def test_quick_run__writes_the_documented_json(tmp_path):
     out = tmp_path / "efe.json"
+    started = os.sched_getaffinity(0)
     assert bench.main(["--quick", "--json", str(out)]) == 0
+    assert os.sched_getaffinity(0) == started  # pinned for the run only
     result = json.loads(out.read_text())
     assert set(result) >= {"machine", "cases", "ratios"}
     assert result["machine"]["cpu_count"] >= 1 and result["machine"]["x64"] is True
+    assert result["machine"]["cpu_affinity"] == [min(started)]  # --cpus one, the default
     impls = {c["impl"] for c in result["cases"]}
     assert impls == {"aifjax", "numpy", "pymdp", "floor"}
     for c in result["cases"]:
@@ -107,3 +111,17 @@ def test_transitions_by_action__follow_spec_6_1():
     np.testing.assert_array_equal(t[0, 1], bench.T_RED)
     np.testing.assert_array_equal(t[1, 1], bench.T_GREEN_EW)
     np.testing.assert_allclose(t.sum(axis=-1), 1.0)
+
+
+def test_pin_cpus__sets_and_checks_the_affinity():
+    started = os.sched_getaffinity(0)
+    try:
+        assert bench.pin_cpus("all") == started
+        assert bench.pin_cpus(str(min(started))) == {min(started)}
+        assert os.sched_getaffinity(0) == {min(started)}
+        with pytest.raises(SystemExit, match="not within the allowed cores"):
+            bench.pin_cpus("9999")
+        with pytest.raises(SystemExit, match="expected 'one', 'all'"):
+            bench.pin_cpus("first")
+    finally:
+        os.sched_setaffinity(0, started)
