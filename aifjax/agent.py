@@ -47,6 +47,8 @@ class AgentConfig:
     precision: the policy precision of that softmax (also reported in the trace).
     lagged: the greedy continuation's choice rule (see ``RolloutConfig.lagged``).
     unroll: scan unroll of the greedy rollout (performance only).
+    cycle, cycle_from: stop scoring a greedy rollout once its carry repeats (see
+      ``RolloutConfig.cycle``; 0 = off; performance only: the same actions, sums to rounding).
     contract: lowering of the small contractions, "dot" or "fused" (performance only; see
       ``aifjax.efe.Contraction``: "fused" is faster for unbatched calls on CPU, "dot" in batches).
     """
@@ -60,6 +62,8 @@ class AgentConfig:
     precision: float = 16.0
     lagged: bool = False
     unroll: int = 5
+    cycle: int = 0
+    cycle_from: int = 0
     contract: Contraction = "dot"
 
     def __post_init__(self) -> None:
@@ -77,8 +81,13 @@ class AgentConfig:
             raise ValueError(f"precision must be > 0, got {self.precision}")
         if not float(self.lam) >= 0:
             raise ValueError(f"lam must be >= 0, got {self.lam}")
-        # horizon, gamma and unroll are checked by RolloutConfig
-        RolloutConfig(self.horizon, self.gamma, self.lagged, self.unroll)
+        self.rollout()  # horizon, gamma, unroll and the cycle check are checked by RolloutConfig
+
+    def rollout(self) -> RolloutConfig:
+        """The greedy planner's rollout structure."""
+        return RolloutConfig(
+            self.horizon, self.gamma, self.lagged, self.unroll, self.cycle, self.cycle_from
+        )
 
 
 class AgentState(NamedTuple):
@@ -116,7 +125,7 @@ def make_agent(config: AgentConfig = AgentConfig()) -> Agent:
     The pragmatic weights of the factors are equal (PV is the plain sum over factors); a caller
     that needs other weights composes ``infer_states``, ``greedy_efe``/``exhaustive_efe`` itself.
     """
-    rollout = RolloutConfig(config.horizon, config.gamma, config.lagged, config.unroll)
+    rollout = config.rollout()
     score = model_score_fn(config.lam, config.contract)
 
     def init(model: Model) -> AgentState:

@@ -28,9 +28,15 @@ import numpy as np
 
 from sumo_bridge import SumoPool, load_scenario, run_batch, sumo_version
 
+_LEAVE: dict[int, np.ndarray] = {}
+
 
 def _leave_light(batch):
-    return np.full(batch.done.shape, -1, dtype=np.int32)
+    """The controller: always -1 (SUMO's own program runs); one constant array per batch size."""
+    b = batch.done.shape[0]
+    if b not in _LEAVE:
+        _LEAVE[b] = np.full(b, -1, dtype=np.int32)
+    return _LEAVE[b]
 
 
 def _cpu_s(pids) -> float:

@@ -171,7 +171,7 @@ def stream_runs(
     sizes = _decision_sizes(w, min_ready)
     while True:
         ended, launched = feeder.turn_over(batch)
-        for r, seed, summary in ended:
+        for r, seed, summary, _ in ended:
             yield _output(seed, summary, ticks[r])
             ticks[r] = []
         if feeder.finished:

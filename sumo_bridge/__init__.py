@@ -5,8 +5,10 @@ Public API:
     build_scenario(scenario, cache_dir=None) -> SumoFiles
     SumoPool(scenario, workers=2, timeout_s=60.0, *, max_ticks=None, max_time=None)
         .start(seeds, *, batch_size=None, initial_phase="scenario", initial_duration=None)
-        .tick(phases) -> TickBatch; .summaries() -> [RunSummary | RunFailure]; .close()
-    run_batch(scenario, seeds, make_policy, *, workers=2, ...) -> [RunResult]
+        .tick(phases, min_ready=None) -> TickBatch; .launch(row, seed, ...)
+        .result(row) -> RunSummary | RunFailure; .ticks(row) -> {field: (T, ...)}
+        .summaries() -> [RunSummary | RunFailure]; .close()
+    run_batch(scenario, seeds, policy, *, workers=2, min_ready=None, ...) -> [RunResult]
     action_phases(scenario, actions, set_mask=None) -> (B,) SUMO phase codes (-1 = leave)
 """
 

@@ -358,8 +358,8 @@ class SumoPool:
         """Start a new run of `seed` in batch row `row`, whose last run has ended (streaming).
 
         Returns at once; the run's first tick arrives in a later `tick()` batch (valid, tick 1).
-        Until then the row is in flight: neither valid nor done. `result(row)` holds the row's
-        previous run until this one ends.
+        Until then the row is in flight: neither valid nor done. Read the previous run's
+        `result(row)` and `ticks(row)` before launching: they go with it.
         """
         if self._batch is None:
             raise RuntimeError("launch() before start(): start() sets the batch size")
@@ -384,6 +384,21 @@ class SumoPool:
             raise RuntimeError(f"result(): row {row} has no finished run")
         return r.result
 
+    def ticks(self, row: int) -> dict[str, np.ndarray]:
+        """The ticks delivered by the run in batch row `row` (so far, if it is running), decoded
+        in one call: TickBatch fields with a leading T (`valid` all true, `done` all false) and
+        "phase_set" (T,), the code sent after each tick (-1 also where none was sent yet)."""
+        r = self._rows[row] if self._rows and 0 <= row < len(self._rows) else None
+        if r is None or self._batch is None:
+            raise RuntimeError(f"ticks(): row {row} holds no run")
+        rec = wire.unpack_records(r.records)
+        n = rec.shape[0]
+        out = {f: np.asarray(rec[f], dtype=getattr(self._batch, f).dtype) for f in rec.dtype.names}
+        out["valid"], out["done"] = np.ones(n, bool), np.zeros(n, bool)
+        sent = np.full(n, LEAVE_LIGHT, np.int32)
+        sent[: min(n, len(r.phases))] = r.phases[:n]
+        return {**{f: out[f] for f in TickBatch._fields}, "phase_set": sent}
+
     def _launch(self, i: int, cfg: RunConfig, faults: tuple[str, int, int] | None) -> None:
         assert self._batch is not None
         self._rows[i] = _Row(cfg, faults, records=[], phases=[])
@@ -404,23 +419,23 @@ class SumoPool:
             raise ValueError(f"min_ready: expected None or >= 1, got {min_ready}")
         phases = np.asarray(phases)
         b = self._batch.done.shape[0]
-        if phases.shape != (b,) or not np.issubdtype(phases.dtype, np.integer):
+        if phases.shape != (b,) or phases.dtype.kind not in "iu":
             raise ValueError(f"phases: expected ({b},) integers, got {phases.dtype} {phases.shape}")
-        rows = self._rows
-        ready = [i for i, r in enumerate(rows) if r is not None and not r.done and r.awaiting]
+        codes = phases.tolist()
+        running = [i for i, r in enumerate(self._rows) if r is not None and not r.done]
+        ready = [i for i in running if self._rows[i].awaiting]  # type: ignore[union-attr]
         for i in ready:  # validate every row before any worker moves
-            p = int(phases[i])
-            if not LEAVE_LIGHT <= p < self.num_phases:
+            if not LEAVE_LIGHT <= codes[i] < self.num_phases:
                 raise ValueError(
-                    f"phases[{i}]: expected -1 or a phase index below {self.num_phases}, got {p}"
+                    f"phases[{i}]: expected -1 or a phase index below {self.num_phases}, "
+                    f"got {codes[i]}"
                 )
         for i in ready:
-            p = int(phases[i])
-            row = rows[i]
-            row.phases.append(p)
+            row = self._rows[i]
+            assert row is not None
+            row.phases.append(codes[i])
             row.awaiting = False
-            self._send(i, ("tick", p))
-        running = [i for i, r in enumerate(rows) if r is not None and not r.done]
+            self._send(i, ("tick", codes[i]))
         need = len(running) if min_ready is None else min(min_ready, len(running))
         return self._collect(running, need)
 
@@ -492,7 +507,7 @@ class SumoPool:
         return TickBatch(*(a.copy() for a in batch))
 
     def _gather(self, rows: list[int], need: int) -> dict[int, tuple[str, Any]]:
-        """Replies of at least `need` of `rows` (row order), plus any others already there.
+        """Replies of at least `need` of `rows` (row order), plus any others that came with them.
 
         A dead worker's pipe reads as EOF (a crash marker); a row silent past its deadline (set
         when its message was sent) gets a hang marker.
@@ -505,16 +520,10 @@ class SumoPool:
             assert slot is not None
             poller.register(slot.fd, select.POLLIN)
             pending[slot.fd] = i
-        while pending:
-            if len(out) >= need:
-                timeout_ms = 0
-            else:
-                due = min(self._rows[i].deadline for i in pending.values())  # type: ignore[union-attr]
-                timeout_ms = max(0, int((due - time.monotonic()) * 1000 + 0.999))
-            events = poller.poll(timeout_ms)
+        while pending and len(out) < need:
+            due = min(self._rows[i].deadline for i in pending.values())  # type: ignore[union-attr]
+            events = poller.poll(max(0, int((due - time.monotonic()) * 1000 + 0.999)))
             if not events:
-                if len(out) >= need:
-                    break
                 now = time.monotonic()
                 for fd, i in list(pending.items()):
                     row = self._rows[i]
@@ -637,6 +646,7 @@ class RunResult:
 
 
 Policy = Callable[[TickBatch], np.ndarray]
+Ended = tuple[int, int, "RunSummary | RunFailure", "dict[str, np.ndarray] | None"]
 
 
 class RowFeeder:
@@ -644,12 +654,15 @@ class RowFeeder:
 
     `first` goes to `pool.start(first, batch_size=pool.workers, ...)`; after each batch,
     `turn_over(batch)` collects the runs that ended and launches the next seed in each freed row.
+    `with_ticks`: each ended run also brings its delivered ticks (`SumoPool.ticks`).
     """
 
-    def __init__(self, pool: SumoPool, seeds: Sequence[int], **light: Any):
+    def __init__(
+        self, pool: SumoPool, seeds: Sequence[int], *, with_ticks: bool = False, **light: Any
+    ):
         if len(set(int(s) for s in seeds)) != len(seeds):
             raise ValueError(f"seeds: duplicates in {list(seeds)}")
-        self.pool, self.light = pool, light
+        self.pool, self.light, self.with_ticks = pool, light, with_ticks
         self.queue = deque(int(s) for s in seeds)
         self.owner: list[int | None] = [
             self.queue.popleft() if self.queue else None for _ in range(pool.workers)
@@ -660,16 +673,17 @@ class RowFeeder:
     def finished(self) -> bool:
         return all(s is None for s in self.owner)
 
-    def turn_over(
-        self, batch: TickBatch
-    ) -> tuple[list[tuple[int, int, RunSummary | RunFailure]], list[int]]:
-        """(row, seed, result) of each run that has ended in `batch`, and the rows where the next
-        seed was launched (their new seeds are in `owner`)."""
-        ended, launched = [], []
-        for r, seed in enumerate(self.owner):
-            if seed is None or not batch.done[r]:
+    def turn_over(self, batch: TickBatch) -> tuple[list[Ended], list[int]]:
+        """(row, seed, result, ticks or None) of each run that has ended in `batch`, and the rows
+        where the next seed was launched (their new seeds are in `owner`)."""
+        ended: list[Ended] = []
+        launched: list[int] = []
+        for r in np.flatnonzero(batch.done).tolist():
+            seed = self.owner[r]
+            if seed is None:
                 continue
-            ended.append((r, seed, self.pool.result(r)))
+            ticks = self.pool.ticks(r) if self.with_ticks else None
+            ended.append((r, seed, self.pool.result(r), ticks))
             self.owner[r] = None
             if self.queue:
                 self.owner[r] = self.queue.popleft()
@@ -701,29 +715,18 @@ def run_batch(
     pool = pool or SumoPool(scenario, workers=workers, timeout_s=timeout_s)
     try:
         w = pool.workers
-        feeder = RowFeeder(pool, seeds, **light)
-        seen: list[list[TickBatch]] = [[] for _ in range(w)]  # the batches where a row was valid
-        sets: list[list[int]] = [[] for _ in range(w)]
+        feeder = RowFeeder(pool, seeds, with_ticks=True, **light)
         results: dict[int, RunResult] = {}
         batch = pool.start(feeder.first, batch_size=w, faults=faults, **light)
         while True:
-            for r, seed, summary in feeder.turn_over(batch)[0]:
-                results[seed] = _run_result(seed, summary, seen[r], sets[r], r)
-                seen[r], sets[r] = [], []
+            for _, seed, summary, ticks in feeder.turn_over(batch)[0]:
+                assert ticks is not None
+                results[seed] = RunResult(seed, summary, ticks)
             if feeder.finished:
                 break
             phases = np.asarray(policy(batch), dtype=np.int32)
-            for r in np.flatnonzero(batch.valid):
-                seen[r].append(batch)
-                sets[r].append(int(phases[r]))
             batch = pool.tick(phases, min_ready=min_ready)
     finally:
         if own:
             pool.close()
     return [results[int(s)] for s in seeds]
-
-
-def _run_result(seed, summary, batches: list[TickBatch], sets: list[int], row: int) -> RunResult:
-    trace = {f: np.array([getattr(b, f)[row] for b in batches]) for f in TickBatch._fields}
-    trace["phase_set"] = np.array(sets, dtype=np.int32)
-    return RunResult(int(seed), summary, trace)

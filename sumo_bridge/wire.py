@@ -13,6 +13,8 @@ import pickle
 import struct
 from typing import Any
 
+import numpy as np
+
 from sumo_bridge.types import TickRecord
 
 HEADER = struct.Struct("<BI")
@@ -20,6 +22,21 @@ PICKLED, TICK, RECORD = 1, 2, 3
 _PHASE = struct.Struct("<i")
 # time, tick, count(2), heavy(2), bus(2), idle(2), co2(2), phase_shown, weather, pending
 _RECORD = struct.Struct("<di6i4di?i")
+# The same layout as a numpy record: a run's packed records decode in one call.
+RECORD_DTYPE = np.dtype(
+    {
+        "names": [
+            *("time", "tick", "count", "heavy", "bus", "idle", "co2"),
+            *("phase_shown", "weather", "pending"),
+        ],
+        "formats": [
+            *("<f8", "<i4", ("<i4", 2), ("<i4", 2), ("<i4", 2), ("<f8", 2), ("<f8", 2)),
+            *("<i4", "?", "<i4"),
+        ],
+        "offsets": [0, 8, 12, 20, 28, 36, 52, 68, 72, 73],
+        "itemsize": _RECORD.size,
+    }
+)
 _CHUNK = 1 << 16  # first read of a frame
 _left: dict[int, bytes] = {}  # fd -> bytes read beyond the last frame
 
@@ -35,6 +52,11 @@ def unpack_record(data: bytes) -> tuple:
     """The flat tuple (time, tick, c_NS, c_EW, k_NS, k_EW, b_NS, b_EW, idle_NS, idle_EW, co2_NS,
     co2_EW, phase_shown, weather, pending)."""
     return _RECORD.unpack(data)
+
+
+def unpack_records(records: list[bytes]) -> np.ndarray:
+    """Packed records (pack_record) as one (T,) RECORD_DTYPE array."""
+    return np.frombuffer(b"".join(records), dtype=RECORD_DTYPE)
 
 
 def _write(fd: int, data: bytes) -> None:

@@ -55,6 +55,29 @@ def test_step__infers_plans_acts_and_traces(planner):
     assert tr.predicted.shape == (2, 2, 5) and tr.one_step.g.shape == (2,)
 
 
+def test_step__cycle_check_gives_the_plain_planner_s_decision():
+    # a random model's greedy rollouts settle into a repeating carry: the cycle-checked planner
+    # scores fewer steps and returns the same decision and (to rounding) the same EFE
+    plain = ax.make_agent(ax.AgentConfig(horizon=300, gamma=0.99))
+    config = ax.AgentConfig(horizon=300, gamma=0.99, cycle=8, cycle_from=64)
+    cycled = ax.make_agent(config)
+    state = plain.init(_MODEL)
+    key = jax.random.key(0)
+    for obs in (_OBS, -_OBS, 2.0 * _OBS):
+        _, a0, t0 = jax.jit(plain.step)(_MODEL, state, obs, key)
+        _, a1, t1 = jax.jit(cycled.step)(_MODEL, state, obs, key)
+        assert int(a0) == int(a1)
+        for x, y in zip(t0.policy_efe, t1.policy_efe, strict=True):
+            np.testing.assert_allclose(x, y, rtol=1e-12)
+        weights = jnp.ones(2)
+        r = ax.greedy_efe(
+            ax.model_score_fn(0.5), config.rollout(), (_MODEL, weights), t1.posterior, None, 2
+        )
+        assert int(np.max(r.scored)) < 300
+    with pytest.raises(ValueError, match="cycle must be >= 0"):
+        ax.AgentConfig(cycle=-1)
+
+
 def test_step__categorical_model_with_integer_observations():
     model, raw = random_categorical_model(np.random.default_rng(3), f=2, s=5, o=4, a=3)
     agent = ax.make_agent(ax.AgentConfig(planner="exhaustive", depth=2))

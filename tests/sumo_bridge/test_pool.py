@@ -166,6 +166,27 @@ def test_run_batch__more_seeds_than_workers_and_deterministic(paper):
     assert not np.array_equal(first[0].trace["idle"], first[1].trace["idle"])
 
 
+def test_run_batch__trace_is_the_ticks_the_policy_saw(paper):
+    # the trace is decoded from the packed records in one call; it must equal, field by field
+    # and dtype by dtype, the rows of the batches the policy was given
+    seen: list[dict] = []
+
+    def policy(batch):
+        for r in np.flatnonzero(batch.valid):
+            seen.append({f: np.copy(getattr(batch, f)[r]) for f in batch._fields})
+        return _alternate(batch)
+
+    with SumoPool(paper, workers=1, max_ticks=15) as pool:
+        trace = run_batch(paper, [3], policy, pool=pool)[0].trace
+    assert len(seen) == len(trace["time"]) == 15
+    for f in seen[0]:
+        want = np.stack([row[f] for row in seen])
+        assert trace[f].dtype == want.dtype, f
+        np.testing.assert_array_equal(trace[f], want, err_msg=f)
+    want = action_phases(_PAPER, (trace["tick"] // 3) % 2)
+    np.testing.assert_array_equal(trace["phase_set"], want)
+
+
 def test_pool__raise_is_named_and_retried_transparently(paper):
     with SumoPool(paper, workers=2, max_ticks=12) as pool:
         clean = run_batch(paper, [7, 8], _alternate, pool=pool)
