@@ -201,6 +201,8 @@ def _bits(tree: PyTree) -> Array:
 
     def leaf(a: Array) -> Array:
         a = jnp.asarray(a)
+        if a.dtype.kind == "c":
+            a = jnp.stack([jnp.real(a), jnp.imag(a)])
         if a.dtype == jnp.bool_:
             a = a.astype(jnp.uint8)
         elif a.dtype.kind in "fi":

@@ -392,3 +392,17 @@ def test_contract__matches_einsum_and_rejects_unknown_lowering():
         )
     with pytest.raises(ValueError, match="contraction must be"):
         ax.contract("i,i->", np.ones(2), np.ones(2), "blas")
+
+
+def test_cycle_check__compares_bit_patterns():
+    from aifjax.efe import _bits
+
+    x = (jnp.array([1.0, -0.0]), jnp.array([1 + 2j]), jnp.array([True]), jnp.int32(-3))
+    same = (jnp.array([1.0, -0.0]), jnp.array([1 + 2j]), jnp.array([True]), jnp.int32(-3))
+    signed_zero = (jnp.array([1.0, 0.0]), *x[1:])
+    imag = (x[0], jnp.array([1 + 3j]), *x[2:])
+    nan = (jnp.array([jnp.nan, 0.0]), *x[1:])
+    assert bool(jnp.all(_bits(x) == _bits(same)))
+    assert not bool(jnp.all(_bits(x) == _bits(signed_zero)))
+    assert not bool(jnp.all(_bits(x) == _bits(imag)))
+    assert bool(jnp.all(_bits(nan) == _bits(nan)))  # a NaN carry repeats like any other
