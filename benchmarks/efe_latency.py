@@ -13,7 +13,7 @@ rollout of H = 500 with gamma = 0.99 for each first action, float64. Cases, all 
   steps (aifjax only, for information).
 - ``aif_decision_paper``: the paper-faithful decision (SPEC 6.3: exact log-space filtering,
   G = -(PV + 0.5 EV) with Eq. 7 preferences, load-share weights and the pairwise-distance
-  information gain), aifjax only.
+  information gain), aifjax only, with the same cycle check.
 - ``aif_reference_controller``: the shipped controller ``aifjax.traffic`` ``aif_reference`` (the
   same decision from its model file, with its carried prior and full decision trace), aifjax only,
   at the same batch sizes; printed beside the numpy loop for information (no target).
