@@ -78,7 +78,6 @@ T_GREEN_EW[5] = (0, 0, 0, 0.30, 0.50, 0.20)
 INITIAL = np.array([0.5, 0.4, 0.08, 0.01, 0.01, 0.0])
 PREF_MEAN = np.array([5.0, 14.0, 0.0])
 HORIZON, GAMMA, LAM = 500, 0.99, 0.5
-CYCLE_FROM = 176  # first check for a repeating carry (RolloutConfig.cycle_from)
 GREEN, RED = 0, 1
 
 # Targets of the issue (ratios within one run).
@@ -236,13 +235,14 @@ def rollout_config(horizon: int, cycle: bool, lagged: bool) -> Any:
     """The benchmark's rollout; ``cycle``: stop scoring once the carry repeats exactly
     (``RolloutConfig.cycle``; same actions, sums equal to rounding)."""
     import aifjax as ax
+    from aifjax.traffic.model import CYCLE_FROM, CYCLE_LAG
 
     return ax.RolloutConfig(
         horizon=horizon,
         gamma=GAMMA,
         lagged=lagged,
         unroll=5,
-        cycle=8 if cycle else 0,
+        cycle=CYCLE_LAG if cycle else 0,
         cycle_from=CYCLE_FROM,
     )
 

@@ -42,6 +42,7 @@ from aifjax.traffic.controller import Controller
 from aifjax.traffic.model import (
     PaperSettings,
     TrafficModel,
+    controller_rollout,
     observation_matrix,
     transitions,
 )
@@ -134,8 +135,8 @@ def policy_value(
     """Discounted (PV sum, EV sum) of the policy ``prefix`` (k,) + greedy continuation: the
     core's lagged greedy rollout (the greedy action at step t is the least-G action of step t-1),
     which stops scoring once its carry repeats (``RolloutConfig.cycle``)."""
-    cfg = ax.RolloutConfig(horizon=horizon, lagged=True, unroll=4, cycle=8, cycle_from=176)
     discounts = p.gamma ** jnp.arange(horizon)
+    cfg = controller_rollout(horizon)
     out = ax.greedy_rollout(score_fn(rescale), cfg, p, posterior, weights, prefix, discounts)
     return out.components
 

@@ -28,7 +28,13 @@ import jax.numpy as jnp
 
 import aifjax as ax
 from aifjax.traffic.controller import Controller
-from aifjax.traffic.model import TrafficModel, gaussian_log_pdf, log_preference, transitions
+from aifjax.traffic.model import (
+    TrafficModel,
+    controller_rollout,
+    gaussian_log_pdf,
+    log_preference,
+    transitions,
+)
 from aifjax.traffic.model import observation_matrix as _observation_matrix
 from aifjax.traffic.types import ACTION_EW_GREEN, ACTION_NS_GREEN, Observation
 
@@ -122,8 +128,7 @@ def rollout(
     """SPEC 6.2 step 4 for both first actions, on the core's greedy rollout: the applied action
     after the first is the argmin of the previous step's scores (``lagged``), ties to NS."""
     params = (reference_preference(model), transitions(model), model.means[:, 0], model.lam)
-    # the rollout's carry repeats with period 4 after ~160 steps (paper model): checked from 176
-    cfg = ax.RolloutConfig(horizon=horizon, lagged=True, unroll=4, cycle=8, cycle_from=176)
+    cfg = controller_rollout(horizon)
     discounts = model.gamma ** jnp.arange(horizon)  # gamma is a model leaf, not structure
     return ax.greedy_efe(score_fn, cfg, params, posterior, (log_clip(prior), weights), 2, discounts)
 

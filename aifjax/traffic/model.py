@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from aifjax.efe import RolloutConfig
 from aifjax.traffic.types import NUM_ACTIONS
 
 Array = jax.Array
@@ -25,6 +26,9 @@ Array = jax.Array
 NUM_DIRECTIONS = 2
 DIRECTION_NAMES = ("NS", "EW")
 MI_ESTIMATORS = ("kl", "bhattacharyya", "mean")
+# The paper model's greedy rollouts repeat exactly with period 4 after ~160 of 500 steps: the
+# controllers check for a repeat at lag 8 from step 176 (RolloutConfig.cycle).
+CYCLE_LAG, CYCLE_FROM = 8, 176
 
 
 class TrafficModel(NamedTuple):
@@ -273,3 +277,11 @@ def log_preference(model: TrafficModel) -> Array:
     maha = jnp.einsum("sa,ab,sb->s", diff, inv, diff)
     obs_dim = model.means.shape[-1]
     return -0.5 * (obs_dim * jnp.log(2.0 * jnp.pi) + log_det + trace + maha)
+
+
+def controller_rollout(horizon: int) -> RolloutConfig:
+    """The AIF controllers' rollout structure: the lagged greedy continuation (SPEC 6.2 step 4),
+    checked for a repeating carry (CYCLE_LAG, CYCLE_FROM)."""
+    return RolloutConfig(
+        horizon=horizon, lagged=True, unroll=4, cycle=CYCLE_LAG, cycle_from=CYCLE_FROM
+    )
