@@ -1,6 +1,7 @@
 """Bridge overhead: bare SUMO stepping vs the supervised pool with full per-tick measurement.
 
     python -m benchmarks.bridge_overhead [--seeds 8] [--workers 2] [--repeats 3] [--json PATH]
+        [--floor] [--bare-workers B]
 
 Both halves run the paper scenario's seeds in the same W spawned worker processes. Bare: each run
 steps to the end with the static program, no measurement, the same SUMO outputs as the bridge
@@ -12,11 +13,18 @@ all, shows what the trip-level truth costs. The halves alternate `--repeats` tim
 the ratio of the fastest repeats (interference from other processes only adds time); medians and
 CPU times (parent + workers, from /proc, robust to a loaded machine) are printed and in the JSON.
 Last line: `overhead: R`.
+
+`--floor` adds the relay floor: bare stepping in the bridge's W workers, but at each decision tick
+the worker sends a tick frame and waits for the one a trivial parent loop sends straight back (the
+bridge's pipe round trip, with no measurement, batch or policy); `floor: R` is its ratio to bare.
+`--bare-workers B` times the bare halves in a separate pool of B workers (the sweep's
+`timing.json` compares a sweep of many workers with bare SUMO in one worker per core).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -90,23 +98,39 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument(
         "--measure-mode", default="edge", choices=("ordered", "edge"), help="see RunConfig"
     )
+    ap.add_argument("--floor", action="store_true", help="also time the relay floor (see above)")
+    ap.add_argument(
+        "--bare-workers", type=int, default=None, help="workers of the bare halves (default W)"
+    )
     args = ap.parse_args(argv)
+    for name in ("seeds", "workers", "repeats", "bare_workers"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            ap.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
     scenario = load_scenario(args.scenario)
     ready = args.min_ready or None
     seeds = list(range(1, args.seeds + 1))
-    wall: dict[str, list[float]] = {"bare": [], "bridge": [], "plain": []}
-    cpu: dict[str, list[float]] = {"bare": [], "bridge": [], "plain": []}
-    with SumoPool(
-        scenario,
-        workers=args.workers,
-        timeout_s=120,
-        measure_mode=args.measure_mode,
-        spin_s=None if args.spin_us is None else args.spin_us * 1e-6,
-    ) as pool:
+    halves = ("bare", "bridge", "plain", *(("relay",) if args.floor else ()))
+    wall: dict[str, list[float]] = {k: [] for k in halves}
+    cpu: dict[str, list[float]] = {k: [] for k in halves}
+    bare_workers = args.bare_workers or args.workers
+    spin_s = None if args.spin_us is None else args.spin_us * 1e-6
+
+    def make_pool(workers: int) -> SumoPool:
+        return SumoPool(
+            scenario, workers=workers, timeout_s=120, measure_mode=args.measure_mode, spin_s=spin_s
+        )
+
+    with contextlib.ExitStack() as stack:
+        pool = stack.enter_context(make_pool(args.workers))
+        bare_pool = pool
+        if bare_workers != args.workers:
+            bare_pool = stack.enter_context(make_pool(bare_workers))
+            bare_pool.bare_runs(seeds[:bare_workers])
         pool.bare_runs(seeds[: args.workers])  # warm-up: workers imported libsumo, files cached
         for _ in range(args.repeats):
-            with _Timer(pool) as t:
-                bare = pool.bare_runs(seeds)
+            with _Timer(bare_pool) as t:
+                bare = bare_pool.bare_runs(seeds)
             wall["bare"].append(t.wall)
             cpu["bare"].append(t.cpu)
             with _Timer(pool) as t:
@@ -115,15 +139,25 @@ def main(argv: list[str] | None = None) -> dict:
                 )
             wall["bridge"].append(t.wall)
             cpu["bridge"].append(t.cpu)
-            with _Timer(pool) as t:
-                pool.bare_runs(seeds, trip_outputs=False)
+            with _Timer(bare_pool) as t:
+                bare_pool.bare_runs(seeds, trip_outputs=False)
             wall["plain"].append(t.wall)
             cpu["plain"].append(t.cpu)
+            if args.floor:
+                with _Timer(pool) as t:  # the bridge's workers, their round trip
+                    relayed = pool.bare_runs(seeds, relay=True)
+                wall["relay"].append(t.wall)
+                cpu["relay"].append(t.cpu)
+                trips = pool.relayed
+                if relayed != bare:
+                    raise SystemExit(f"relay floor: traffic differs ({relayed} vs {bare})")
     ends_bare = [end for _, end in bare]
     ends_bridge = [r.summary.end_time for r in results]
     if ends_bare != ends_bridge:
         raise SystemExit(f"traffic differs: bare end times {ends_bare} vs bridge {ends_bridge}")
     ticks = sum(r.summary.n_ticks for r in results)
+    if args.floor and trips != ticks:
+        raise SystemExit(f"relay floor: {trips} round trips for the bridge's {ticks} ticks")
     best = {k: min(v) for k, v in wall.items()}
     med = {k: statistics.median(v) for k, v in wall.items()}
     best_cpu = {k: min(v) for k, v in cpu.items()}
@@ -137,11 +171,17 @@ def main(argv: list[str] | None = None) -> dict:
         "ratio_vs_plain": best["bridge"] / best["plain"],
         "cpu_ratio": best_cpu["bridge"] / best_cpu["bare"],
         "cpu_ratio_vs_plain": best_cpu["bridge"] / best_cpu["plain"],
+        **(
+            {"relay_s": best["relay"], "floor_ratio": best["relay"] / best["bare"]}
+            if args.floor
+            else {}
+        ),
         "wall_s": wall,
         "cpu_s": cpu,
         "measure_mode": args.measure_mode,
         "seeds": args.seeds,
         "workers": args.workers,
+        "bare_workers": bare_workers,
         "scenario": scenario.label,
         "ticks": ticks,
         "sumo_version": sumo_version(),
@@ -151,7 +191,8 @@ def main(argv: list[str] | None = None) -> dict:
     }
     print(
         f"bridge_overhead: scenario {out['scenario']}, N = {args.seeds} seeds, W = {args.workers} "
-        f"workers, {args.measure_mode} measurement, fastest of {args.repeats} repeats, "
+        f"workers (bare: {bare_workers}), {args.measure_mode} measurement, fastest of "
+        f"{args.repeats} repeats, "
         f"SUMO {out['sumo_version']}, {out['machine']}, load {out['load_average_1min']:.2f}"
     )
     print(f"bare SUMO, same outputs (tripinfo+emissions, statistics): {best['bare']:.3f} s")
@@ -162,6 +203,12 @@ def main(argv: list[str] | None = None) -> dict:
         f"{out['ratio_vs_plain']:.3f}; CPU time bridge/bare {out['cpu_ratio']:.3f}, "
         f"bridge/no-outputs {out['cpu_ratio_vs_plain']:.3f}"
     )
+    if args.floor:
+        print(
+            f"relay floor (bare SUMO + a pipe round trip per tick, {ticks} round trips, trivial "
+            f"parent): {best['relay']:.3f} s"
+        )
+        print(f"floor: {out['floor_ratio']:.3f}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(out, f, indent=2)

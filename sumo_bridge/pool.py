@@ -47,7 +47,7 @@ import weakref
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from multiprocessing.connection import Connection, wait
+from multiprocessing.connection import Connection
 from typing import Any
 
 import numpy as np
@@ -238,6 +238,7 @@ class SumoPool:
         if spin_s < 0:
             raise ValueError(f"spin_s: expected >= 0, got {spin_s}")
         self.spin_s = float(spin_s)
+        self.relayed = 0  # round trips of the last bare_runs(relay=True)
         self.sumo_version = sumo_version()
         self.errors: list[BridgeError] = []
         self._slots: list[_Slot | None] = [None] * workers
@@ -456,34 +457,47 @@ class SumoPool:
         return self._collect(running if min_ready is None else min(min_ready, running))
 
     def bare_runs(
-        self, seeds: Sequence[int], trip_outputs: bool | None = None
+        self, seeds: Sequence[int], trip_outputs: bool | None = None, relay: bool = False
     ) -> list[tuple[int, float]]:
         """Baseline: each seed stepped to the end with the static program and no measurement,
         handed to whichever worker is free; returns (steps, end time) per seed. Unsupervised.
-        `trip_outputs` (default: the pool's) keeps SUMO's tripinfo/emission/statistics outputs."""
+        `trip_outputs` (default: the pool's) keeps SUMO's tripinfo/emission/statistics outputs.
+        `relay` (the relay floor): at each decision tick the worker sends a tick frame and waits
+        for the one this loop sends straight back, the bridge's round trip with nothing else;
+        `relayed` then counts those round trips."""
         outputs = self.trip_outputs if trip_outputs is None else trip_outputs
         if self._rows and not self.all_done:
             raise RuntimeError("bare_runs() while runs are still live")
         todo = list(enumerate(seeds))
         out: dict[int, tuple[int, float]] = {}
-        busy: dict[Connection, int] = {}
+        busy: dict[int, tuple[_Slot, int]] = {}  # fd -> (slot, index of its seed)
         idle = [s for s in self._slots if s is not None]
+        poller = select.poll()
+        self.relayed = 0
+        timeout_ms = int(self.timeout_s * 100 * 1000)
         while todo or busy:
             while todo and idle:
                 slot = idle.pop()
                 k, seed = todo.pop(0)
                 cfg = self.run_config(seed, measure=False, initial_phase=None, trip_outputs=outputs)
-                slot.send(("bare", cfg))
-                busy[slot.conn] = k
-            ready = wait(list(busy), timeout=self.timeout_s * 100)
-            if not ready:
+                slot.send(("bare", cfg, relay))
+                busy[slot.fd] = (slot, k)
+                poller.register(slot.fd, select.POLLIN)
+            events = poller.poll(timeout_ms)
+            if not events:
                 raise BridgeError(f"bare runs: no worker answered within {self.timeout_s * 100} s")
-            for conn in ready:
-                slot = next(s for s in self._slots if s is not None and s.conn is conn)
-                kind, payload = slot.recv()
-                k = busy.pop(conn)  # type: ignore[call-overload]
+            for fd, _ in events:
+                slot, k = busy[fd]
+                frame = wire.recv_frame(fd)
+                if frame[0] == wire.TICK:  # relay floor: answer at once
+                    wire.send_tick(slot.wfd, LEAVE_LIGHT)
+                    self.relayed += 1
+                    continue
+                kind, payload = wire.decode(*frame)
                 if kind != "bare":
                     raise BridgeError(f"bare run of seed {seeds[k]} failed: {payload}")
+                poller.unregister(fd)
+                del busy[fd]
                 out[k] = payload
                 idle.append(slot)
         return [out[k] for k in range(len(seeds))]

@@ -21,6 +21,7 @@ import tempfile
 import time
 import traceback
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 from multiprocessing.connection import Connection
 
 import numpy as np
@@ -107,15 +108,33 @@ class Simulation:
             libsumo.trafficlight.setPhase(self.cfg.tls_id, phase)
         return self._advance()
 
-    def run_to_end(self) -> int:
-        """Step with the light untouched until the network is empty (bare baseline); steps."""
+    def run_to_end(self, beat: Callable[[], None] | None = None) -> int:
+        """Step with the light untouched until the network is empty (bare baseline); steps.
+        `beat` (the relay floor): called after the step that reaches each decision tick."""
         steps = 0
         step, expected = _STEP, libsumo.simulation.getMinExpectedNumber
-        while expected() > 0:
-            step()
-            steps += 1
+        if beat is None:
+            while expected() > 0:
+                step()
+                steps += 1
+        else:
+            every = self._steps_per_tick()
+            while expected() > 0:
+                step()
+                steps += 1
+                if steps % every == 0:
+                    beat()
         self._time = libsumo.simulation.getTime()
         return steps
+
+    def _steps_per_tick(self) -> int:
+        interval, dt = self.cfg.decision_interval, libsumo.simulation.getDeltaT()
+        every = round(interval / dt)
+        if every < 1 or abs(every * dt - interval) > 1e-9:
+            raise ValueError(
+                f"decision interval {interval} s is not a whole number of {dt} s steps"
+            )
+        return every
 
     def close(self) -> RunSummary:
         """Close SUMO (flushes its outputs) and read the trip-level truth."""
@@ -376,7 +395,7 @@ def _spin_until_readable(poller: select.poll, spin_s: float) -> None:
 
 def worker_main(down: Connection, up: Connection, spin_s: float = 0.0) -> None:
     """Serve one run at a time: ("start", RunConfig) | ("tick", phase) | ("replay", cfg, phases)
-    | ("bare", cfg) | ("probe",) | ("close",). Replies: ("rec", TickRecord) | ("done",
+    | ("bare", cfg, relay) | ("probe",) | ("close",). Replies: ("rec", TickRecord) | ("done",
     RunSummary) | ("recs", ([packed records], summary)) | ("error", traceback text) | ...
     Frames per sumo_bridge.wire: requests come on `down`, replies go on `up`. Ctrl-C is the
     parent's to handle; the worker ignores SIGINT.
@@ -422,7 +441,7 @@ def worker_main(down: Connection, up: Connection, spin_s: float = 0.0) -> None:
             elif op == "bare":
                 sim = Simulation(msg[1])
                 sim.start(advance=False)
-                steps = sim.run_to_end()
+                steps = sim.run_to_end(_beat(fd, out, poller, spin_s) if msg[2] else None)
                 sim.cleanup()
                 reply = ("bare", (steps, sim._time))
             else:
@@ -445,6 +464,21 @@ def worker_main(down: Connection, up: Connection, spin_s: float = 0.0) -> None:
             sim = None
     if sim is not None:
         sim.cleanup()
+
+
+def _beat(fd: int, out: int, poller: select.poll, spin_s: float) -> Callable[[], None]:
+    """The relay floor's per-tick round trip: a tick frame up, wait (as for a phase) for one
+    back; no measurement, nothing set."""
+
+    def beat() -> None:
+        wire.send_tick(out, LEAVE_LIGHT)
+        if spin_s > 0:
+            _spin_until_readable(poller, spin_s)
+        kind, _ = wire.recv_frame(fd)
+        if kind != wire.TICK:
+            raise RuntimeError(f"relay: expected a tick frame, got kind {kind}")
+
+    return beat
 
 
 def _step_reply(sim: Simulation, rec: TickRecord | None) -> tuple:

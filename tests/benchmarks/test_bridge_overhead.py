@@ -3,6 +3,8 @@
 import json
 import re
 
+import pytest
+
 from benchmarks import bridge_overhead
 
 
@@ -19,3 +21,24 @@ def test_bridge_overhead__prints_ratio_last_and_writes_json(tmp_path, capsys):
     assert data["bare_s"] > 0 and data["bridge_s"] > 0
     assert data["sumo_version"] == "1.25.0" and data["workers"] == 2 and data["seeds"] == 2
     assert data["ticks"] > 700  # two full runs of 363-365 decision ticks
+
+
+def test_bridge_overhead__relay_floor_in_its_own_bare_pool(tmp_path, capsys):
+    path = tmp_path / "overhead.json"
+    argv = ["--seeds", "2", "--repeats", "1", "--floor", "--bare-workers", "1"]
+    out = bridge_overhead.main([*argv, "--json", str(path)])
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert re.fullmatch(r"overhead: \d+\.\d+", lines[-1])
+    match = re.fullmatch(r"floor: (\d+\.\d+)", lines[-2])
+    assert match is not None
+    data = json.loads(path.read_text())
+    assert data["floor_ratio"] == data["relay_s"] / data["bare_s"] == out["floor_ratio"]
+    assert float(match.group(1)) == round(data["floor_ratio"], 3)
+    assert data["bare_workers"] == 1 and data["workers"] == 2
+    assert f"{data['ticks']} round trips" in lines[-3]
+
+
+def test_bridge_overhead__rejects_a_zero_count(capsys):
+    with pytest.raises(SystemExit):
+        bridge_overhead.main(["--seeds", "0"])
+    assert "--seeds must be >= 1, got 0" in capsys.readouterr().err

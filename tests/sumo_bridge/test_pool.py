@@ -167,6 +167,21 @@ def test_run_batch__more_seeds_than_workers_and_deterministic(paper):
     assert not np.array_equal(first[0].trace["idle"], first[1].trace["idle"])
 
 
+def test_bare_runs__relay_floor_is_the_same_traffic_with_a_round_trip_per_tick(paper):
+    with SumoPool(paper, workers=2) as pool:
+        bare = pool.bare_runs([1, 2])
+        assert pool.relayed == 0
+        relayed = pool.bare_runs([1, 2], relay=True)
+        trips = pool.relayed
+        leave = run_batch(  # SUMO's own program, as in the bare runs
+            paper, [1, 2], lambda b: np.full(len(b.done), -1), pool=pool, initial_phase=None
+        )
+        ticks = [r.summary.n_ticks for r in leave]
+    assert relayed == bare  # (steps, end time): the light untouched, the same runs
+    assert min(ticks) > 300  # whole runs (the static program takes about 367 ticks)
+    assert trips == sum(steps // 10 for steps, _ in bare) == sum(ticks)  # one per decision
+
+
 def test_run_batch__trace_is_the_ticks_the_policy_saw(paper):
     # the trace is decoded from the packed records in one call; it must equal, field by field
     # and dtype by dtype, the rows of the batches the policy was given
