@@ -490,7 +490,7 @@ class SumoPool:
                 slot, k = busy[fd]
                 frame = wire.recv_frame(fd)
                 if frame[0] == wire.TICK:  # relay floor: answer at once
-                    wire.send_tick(slot.wfd, LEAVE_LIGHT)
+                    slot.send(("tick", LEAVE_LIGHT))
                     self.relayed += 1
                     continue
                 kind, payload = wire.decode(*frame)

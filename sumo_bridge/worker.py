@@ -113,7 +113,7 @@ class Simulation:
         `beat` (the relay floor): called after the step that reaches each decision tick."""
         steps = 0
         step, expected = _STEP, libsumo.simulation.getMinExpectedNumber
-        if beat is None:
+        if beat is None:  # the baseline's loop stays as bare as it can be: no tick counting
             while expected() > 0:
                 step()
                 steps += 1
