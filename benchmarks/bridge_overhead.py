@@ -14,9 +14,12 @@ the ratio of the fastest repeats (interference from other processes only adds ti
 CPU times (parent + workers, from /proc, robust to a loaded machine) are printed and in the JSON.
 Last line: `overhead: R`.
 
-`--floor` adds the relay floor: bare stepping in the bridge's W workers, but at each decision tick
-the worker sends a tick frame and waits for the one a trivial parent loop sends straight back (the
-bridge's pipe round trip, with no measurement, batch or policy); `floor: R` is its ratio to bare.
+`--floor` adds two floors, both in the bridge's W workers with a trivial parent loop. The relay
+floor: bare stepping, but at each decision tick the worker sends a tick frame and waits for the one
+the loop sends straight back (the bridge's pipe round trip, with no measurement, batch or policy);
+`floor: R` is its ratio to bare. The echo floor: the bridge's own worker path (full measurement,
+records, the trip-level summary) with each record answered at once, unread (no batch, no policy,
+no supervision); `echo floor: R`. The bridge can only cost more than the echo floor.
 `--bare-workers B` times the bare halves in a separate pool of B workers (the sweep's
 `timing.json` compares a sweep of many workers with bare SUMO in one worker per core).
 """
@@ -110,7 +113,7 @@ def main(argv: list[str] | None = None) -> dict:
     scenario = load_scenario(args.scenario)
     ready = args.min_ready or None
     seeds = list(range(1, args.seeds + 1))
-    halves = ("bare", "bridge", "plain", *(("relay",) if args.floor else ()))
+    halves = ("bare", "bridge", "plain", *(("relay", "echo") if args.floor else ()))
     wall: dict[str, list[float]] = {k: [] for k in halves}
     cpu: dict[str, list[float]] = {k: [] for k in halves}
     bare_workers = args.bare_workers or args.workers
@@ -151,6 +154,11 @@ def main(argv: list[str] | None = None) -> dict:
                 trips = pool.relayed
                 if relayed != bare:
                     raise SystemExit(f"relay floor: traffic differs ({relayed} vs {bare})")
+                with _Timer(pool) as t:  # the bridge's workers and their tick path
+                    echoed = pool.echo_runs(seeds)
+                wall["echo"].append(t.wall)
+                cpu["echo"].append(t.cpu)
+                records = pool.relayed
     ends_bare = [end for _, end in bare]
     ends_bridge = [r.summary.end_time for r in results]
     if ends_bare != ends_bridge:
@@ -158,6 +166,10 @@ def main(argv: list[str] | None = None) -> dict:
     ticks = sum(r.summary.n_ticks for r in results)
     if args.floor and trips != ticks:
         raise SystemExit(f"relay floor: {trips} round trips for the bridge's {ticks} ticks")
+    if args.floor and echoed != [r.summary for r in results]:
+        raise SystemExit("echo floor: the runs' summaries differ from the bridge's")
+    if args.floor and records != ticks:
+        raise SystemExit(f"echo floor: {records} records answered for the bridge's {ticks} ticks")
     best = {k: min(v) for k, v in wall.items()}
     med = {k: statistics.median(v) for k, v in wall.items()}
     best_cpu = {k: min(v) for k, v in cpu.items()}
@@ -172,7 +184,12 @@ def main(argv: list[str] | None = None) -> dict:
         "cpu_ratio": best_cpu["bridge"] / best_cpu["bare"],
         "cpu_ratio_vs_plain": best_cpu["bridge"] / best_cpu["plain"],
         **(
-            {"relay_s": best["relay"], "floor_ratio": best["relay"] / best["bare"]}
+            {
+                "relay_s": best["relay"],
+                "floor_ratio": best["relay"] / best["bare"],
+                "echo_s": best["echo"],
+                "echo_floor_ratio": best["echo"] / best["bare"],
+            }
             if args.floor
             else {}
         ),
@@ -209,6 +226,11 @@ def main(argv: list[str] | None = None) -> dict:
             f"parent): {best['relay']:.3f} s"
         )
         print(f"floor: {out['floor_ratio']:.3f}")
+        print(
+            f"echo floor (the bridge's worker path, full measurement, {ticks} records answered "
+            f"unread by a trivial parent): {best['echo']:.3f} s"
+        )
+        print(f"echo floor: {out['echo_floor_ratio']:.3f}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(out, f, indent=2)

@@ -238,7 +238,7 @@ class SumoPool:
         if spin_s < 0:
             raise ValueError(f"spin_s: expected >= 0, got {spin_s}")
         self.spin_s = float(spin_s)
-        self.relayed = 0  # round trips of the last bare_runs(relay=True)
+        self.relayed = 0  # round trips of the last bare_runs(relay=True) or echo_runs
         self.sumo_version = sumo_version()
         self.errors: list[BridgeError] = []
         self._slots: list[_Slot | None] = [None] * workers
@@ -466,36 +466,64 @@ class SumoPool:
         for the one this loop sends straight back, the bridge's round trip with nothing else;
         `relayed` then counts those round trips."""
         outputs = self.trip_outputs if trip_outputs is None else trip_outputs
+
+        def message(seed: int) -> tuple:
+            cfg = self.run_config(seed, measure=False, initial_phase=None, trip_outputs=outputs)
+            return ("bare", cfg, relay)
+
+        return self._free_runs("bare", seeds, message, wire.TICK, "bare")
+
+    def echo_runs(self, seeds: Sequence[int]) -> list[RunSummary]:
+        """The echo floor: each seed run on the bridge's own worker path (start, the full
+        per-tick measurement and record, the trip-level summary) with SUMO's program left
+        running, but this loop answers each record with -1 at once, unread: no batch, no policy,
+        no supervision. Returns each run's summary; `relayed` counts the records answered."""
+
+        def message(seed: int) -> tuple:
+            return ("start", self.run_config(seed, initial_phase=None))
+
+        return self._free_runs("echo", seeds, message, wire.RECORD, "done")
+
+    def _free_runs(
+        self,
+        what: str,
+        seeds: Sequence[int],
+        message: Callable[[int], tuple],
+        answer: int,
+        last: str,
+    ) -> list:
+        """Each seed's run (`message(seed)` starts it) handed to whichever worker is free; every
+        frame of kind `answer` is answered at once with a LEAVE_LIGHT tick (counted in
+        `relayed`) until the run's `last` reply, whose payload is the seed's result."""
         if self._rows and not self.all_done:
-            raise RuntimeError("bare_runs() while runs are still live")
+            raise RuntimeError(f"{what} runs while runs are still live")
         todo = list(enumerate(seeds))
-        out: dict[int, tuple[int, float]] = {}
+        out: dict[int, Any] = {}
         busy: dict[int, tuple[_Slot, int]] = {}  # fd -> (slot, index of its seed)
         idle = [s for s in self._slots if s is not None]
         poller = select.poll()
         self.relayed = 0
-        timeout_ms = int(self.timeout_s * 100 * 1000)
+        wait_s = self.timeout_s * 100  # a whole run, not one tick
         while todo or busy:
             while todo and idle:
                 slot = idle.pop()
                 k, seed = todo.pop(0)
-                cfg = self.run_config(seed, measure=False, initial_phase=None, trip_outputs=outputs)
-                slot.send(("bare", cfg, relay))
+                slot.send(message(seed))
                 busy[slot.fd] = (slot, k)
                 poller.register(slot.fd, select.POLLIN)
-            events = poller.poll(timeout_ms)
+            events = poller.poll(int(wait_s * 1000))
             if not events:
-                raise BridgeError(f"bare runs: no worker answered within {self.timeout_s * 100} s")
+                raise BridgeError(f"{what} runs: no worker answered within {wait_s} s")
             for fd, _ in events:
                 slot, k = busy[fd]
                 frame = wire.recv_frame(fd)
-                if frame[0] == wire.TICK:  # relay floor: answer at once
+                if frame[0] == answer:
                     slot.send(("tick", LEAVE_LIGHT))
                     self.relayed += 1
                     continue
                 kind, payload = wire.decode(*frame)
-                if kind != "bare":
-                    raise BridgeError(f"bare run of seed {seeds[k]} failed: {payload}")
+                if kind != last:
+                    raise BridgeError(f"{what} run of seed {seeds[k]} failed: {payload}")
                 poller.unregister(fd)
                 del busy[fd]
                 out[k] = payload

@@ -23,19 +23,23 @@ def test_bridge_overhead__prints_ratio_last_and_writes_json(tmp_path, capsys):
     assert data["ticks"] > 700  # two full runs of 363-365 decision ticks
 
 
-def test_bridge_overhead__relay_floor_in_its_own_bare_pool(tmp_path, capsys):
+def test_bridge_overhead__floors_in_their_own_bare_pool(tmp_path, capsys):
     path = tmp_path / "overhead.json"
     argv = ["--seeds", "2", "--repeats", "1", "--floor", "--bare-workers", "1"]
     out = bridge_overhead.main([*argv, "--json", str(path)])
     lines = capsys.readouterr().out.strip().splitlines()
     assert re.fullmatch(r"overhead: \d+\.\d+", lines[-1])
-    match = re.fullmatch(r"floor: (\d+\.\d+)", lines[-2])
-    assert match is not None
+    relay = re.fullmatch(r"floor: (\d+\.\d+)", lines[-4])
+    echo = re.fullmatch(r"echo floor: (\d+\.\d+)", lines[-2])
+    assert relay is not None and echo is not None
     data = json.loads(path.read_text())
     assert data["floor_ratio"] == data["relay_s"] / data["bare_s"] == out["floor_ratio"]
-    assert float(match.group(1)) == round(data["floor_ratio"], 3)
+    assert float(relay.group(1)) == round(data["floor_ratio"], 3)
+    assert data["echo_floor_ratio"] == data["echo_s"] / data["bare_s"] == out["echo_floor_ratio"]
+    assert float(echo.group(1)) == round(data["echo_floor_ratio"], 3)
     assert data["bare_workers"] == 1 and data["workers"] == 2
-    assert f"{data['ticks']} round trips" in lines[-3]
+    assert f"{data['ticks']} round trips" in lines[-5]
+    assert f"{data['ticks']} records answered" in lines[-3]
 
 
 def test_bridge_overhead__rejects_a_zero_count(capsys):

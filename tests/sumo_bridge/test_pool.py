@@ -182,6 +182,18 @@ def test_bare_runs__relay_floor_is_the_same_traffic_with_a_round_trip_per_tick(p
     assert trips == sum(steps // 10 for steps, _ in bare) == sum(ticks)  # one per decision
 
 
+def test_echo_runs__the_bridge_runs_with_each_record_answered_unread(paper):
+    leave = lambda b: np.full(len(b.done), -1)  # noqa: E731
+    with SumoPool(paper, workers=2, max_ticks=40) as pool:
+        echoed = pool.echo_runs([4, 5, 6])  # three seeds on two workers
+        records = pool.relayed
+        bridged = run_batch(paper, [4, 5, 6], leave, pool=pool, initial_phase=None)
+    # the same runs, summaries and all (trip-level truth of the truncated runs)
+    assert echoed == [r.summary for r in bridged]
+    assert all(s.n_ticks == 40 and s.truncated for s in echoed)
+    assert records == 3 * 40  # one answer per record: the first tick's and every later one
+
+
 def test_run_batch__trace_is_the_ticks_the_policy_saw(paper):
     # the trace is decoded from the packed records in one call; it must equal, field by field
     # and dtype by dtype, the rows of the batches the policy was given
