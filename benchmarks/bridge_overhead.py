@@ -34,6 +34,8 @@ import platform
 import statistics
 import sys
 import time
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -101,7 +103,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument(
         "--measure-mode", default="edge", choices=("ordered", "edge"), help="see RunConfig"
     )
-    ap.add_argument("--floor", action="store_true", help="also time the relay floor (see above)")
+    ap.add_argument(
+        "--floor", action="store_true", help="also time the relay and echo floors (see above)"
+    )
     ap.add_argument(
         "--bare-workers", type=int, default=None, help="workers of the bare halves (default W)"
     )
@@ -124,6 +128,14 @@ def main(argv: list[str] | None = None) -> dict:
             scenario, workers=workers, timeout_s=120, measure_mode=args.measure_mode, spin_s=spin_s
         )
 
+    def timed(half: str, on: SumoPool, run: Callable[[], Any]) -> Any:
+        """run(), timed as one repeat of `half` on the workers of pool `on`."""
+        with _Timer(on) as t:
+            result = run()
+        wall[half].append(t.wall)
+        cpu[half].append(t.cpu)
+        return result
+
     with contextlib.ExitStack() as stack:
         pool = stack.enter_context(make_pool(args.workers))
         bare_pool = pool
@@ -132,44 +144,36 @@ def main(argv: list[str] | None = None) -> dict:
             bare_pool.bare_runs(seeds[:bare_workers])
         pool.bare_runs(seeds[: args.workers])  # warm-up: workers imported libsumo, files cached
         for _ in range(args.repeats):
-            with _Timer(bare_pool) as t:
-                bare = bare_pool.bare_runs(seeds)
-            wall["bare"].append(t.wall)
-            cpu["bare"].append(t.cpu)
-            with _Timer(pool) as t:
-                results = run_batch(
+            bare = timed("bare", bare_pool, lambda: bare_pool.bare_runs(seeds))
+            results = timed(
+                "bridge",
+                pool,
+                lambda: run_batch(
                     scenario, seeds, _leave_light, pool=pool, initial_phase=None, min_ready=ready
-                )
-            wall["bridge"].append(t.wall)
-            cpu["bridge"].append(t.cpu)
-            with _Timer(bare_pool) as t:
-                bare_pool.bare_runs(seeds, trip_outputs=False)
-            wall["plain"].append(t.wall)
-            cpu["plain"].append(t.cpu)
-            if args.floor:
-                with _Timer(pool) as t:  # the bridge's workers, their round trip
-                    relayed = pool.bare_runs(seeds, relay=True)
-                wall["relay"].append(t.wall)
-                cpu["relay"].append(t.cpu)
+                ),
+            )
+            timed("plain", bare_pool, lambda: bare_pool.bare_runs(seeds, trip_outputs=False))
+            if args.floor:  # both in the bridge's workers
+                relayed = timed("relay", pool, lambda: pool.bare_runs(seeds, relay=True))
                 trips = pool.relayed
                 if relayed != bare:
                     raise SystemExit(f"relay floor: traffic differs ({relayed} vs {bare})")
-                with _Timer(pool) as t:  # the bridge's workers and their tick path
-                    echoed = pool.echo_runs(seeds)
-                wall["echo"].append(t.wall)
-                cpu["echo"].append(t.cpu)
+                echoed = timed("echo", pool, lambda: pool.echo_runs(seeds))
                 records = pool.relayed
     ends_bare = [end for _, end in bare]
     ends_bridge = [r.summary.end_time for r in results]
     if ends_bare != ends_bridge:
         raise SystemExit(f"traffic differs: bare end times {ends_bare} vs bridge {ends_bridge}")
     ticks = sum(r.summary.n_ticks for r in results)
-    if args.floor and trips != ticks:
-        raise SystemExit(f"relay floor: {trips} round trips for the bridge's {ticks} ticks")
-    if args.floor and echoed != [r.summary for r in results]:
-        raise SystemExit("echo floor: the runs' summaries differ from the bridge's")
-    if args.floor and records != ticks:
-        raise SystemExit(f"echo floor: {records} records answered for the bridge's {ticks} ticks")
+    if args.floor:
+        if trips != ticks:
+            raise SystemExit(f"relay floor: {trips} round trips for the bridge's {ticks} ticks")
+        if echoed != [r.summary for r in results]:
+            raise SystemExit("echo floor: the runs' summaries differ from the bridge's")
+        if records != ticks:
+            raise SystemExit(
+                f"echo floor: {records} records answered for the bridge's {ticks} ticks"
+            )
     best = {k: min(v) for k, v in wall.items()}
     med = {k: statistics.median(v) for k, v in wall.items()}
     best_cpu = {k: min(v) for k, v in cpu.items()}

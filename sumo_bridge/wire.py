@@ -62,10 +62,11 @@ def unpack_records(records: list[bytes]) -> np.ndarray:
 
 def _write(fd: int, data: bytes) -> None:
     n = os.write(fd, data)  # a small frame goes whole (pipe writes up to PIPE_BUF are atomic)
-    view = memoryview(data)[n:]
-    while view:
-        n = os.write(fd, view)
-        view = view[n:]
+    if n < len(data):  # only a large one needs a view over what is left
+        view = memoryview(data)[n:]
+        while view:
+            n = os.write(fd, view)
+            view = view[n:]
 
 
 def _read(fd: int, n: int) -> bytes:

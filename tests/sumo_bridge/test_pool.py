@@ -78,6 +78,11 @@ def _alternate(batch: TickBatch):
     return action_phases(_PAPER, (batch.tick // 3) % 2)
 
 
+def _leave_light(batch: TickBatch):
+    """-1 for every row: SUMO's own program runs, as in the bare runs."""
+    return np.full(len(batch.done), -1)
+
+
 def _trace_of(results, seed):
     return next(r for r in results if r.seed == seed).trace
 
@@ -174,7 +179,7 @@ def test_bare_runs__relay_floor_is_the_same_traffic_with_a_round_trip_per_tick(p
         relayed = pool.bare_runs([1, 2], relay=True)
         trips = pool.relayed
         leave = run_batch(  # SUMO's own program, as in the bare runs
-            paper, [1, 2], lambda b: np.full(len(b.done), -1), pool=pool, initial_phase=None
+            paper, [1, 2], _leave_light, pool=pool, initial_phase=None
         )
         ticks = [r.summary.n_ticks for r in leave]
     assert relayed == bare  # (steps, end time): the light untouched, the same runs
@@ -183,11 +188,10 @@ def test_bare_runs__relay_floor_is_the_same_traffic_with_a_round_trip_per_tick(p
 
 
 def test_echo_runs__the_bridge_runs_with_each_record_answered_unread(paper):
-    leave = lambda b: np.full(len(b.done), -1)  # noqa: E731
     with SumoPool(paper, workers=2, max_ticks=40) as pool:
         echoed = pool.echo_runs([4, 5, 6])  # three seeds on two workers
         records = pool.relayed
-        bridged = run_batch(paper, [4, 5, 6], leave, pool=pool, initial_phase=None)
+        bridged = run_batch(paper, [4, 5, 6], _leave_light, pool=pool, initial_phase=None)
     # the same runs, summaries and all (trip-level truth of the truncated runs)
     assert echoed == [r.summary for r in bridged]
     assert all(s.n_ticks == 40 and s.truncated for s in echoed)
