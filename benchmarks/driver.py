@@ -22,8 +22,8 @@ import numpy as np
 from aifjax.traffic.controller import Controller
 from aifjax.traffic.sensor import SensorConfig, observe, tick_keys
 from aifjax.traffic.types import Measurement
-from benchmarks.common import PHASE_OF_ACTION
 from benchmarks.metrics import run_metrics
+from closedloop.traces import PHASE_OF_ACTION
 from sumo_bridge.pool import RowFeeder, SumoPool, action_phases
 from sumo_bridge.scenario import Scenario
 from sumo_bridge.types import RunFailure, RunSummary, TickBatch

@@ -19,15 +19,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from aifjax.traffic.model_file import PAPER_MODEL, load_model
 from aifjax.traffic.replay import replay
 from aifjax.traffic.types import Observation
-from benchmarks.common import (
-    PAPER_MODEL,
-    PHASE_OF_ACTION,
-    controller_and_params,
-    load_model,
-    read_traces,
-)
+from benchmarks.common import controller_and_params
+from closedloop.traces import PHASE_OF_ACTION, read_traces
 
 ACTION_NAMES = ("NS green", "EW green")
 DIRECTIONS = ("NS", "EW")

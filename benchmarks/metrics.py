@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmarks.common import PHASE_EW_GREEN, PHASE_NS_GREEN
+from closedloop.traces import PHASE_EW_GREEN, PHASE_NS_GREEN
 
 METRIC_NAMES = ("cum_idle", "cum_co2", "bus_pct", "switches", "n_ticks")
 

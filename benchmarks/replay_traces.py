@@ -19,15 +19,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from aifjax.traffic.model_file import PAPER_MODEL
 from aifjax.traffic.replay import replay
 from aifjax.traffic.types import Observation
-from benchmarks.common import (
-    PAPER_MODEL,
-    PHASE_OF_ACTION,
-    controller_and_params,
-    read_traces,
-    stack_runs,
-)
+from benchmarks.common import controller_and_params
+from closedloop.traces import PHASE_OF_ACTION, read_traces, stack_runs
 
 
 def replay_file(path: str | Path, controller, params):

@@ -13,8 +13,8 @@ from scipy.stats import multivariate_normal
 
 from aifjax.traffic.aif import planner
 from aifjax.traffic.controller import get_controller
+from aifjax.traffic.model_file import load_model
 from aifjax.traffic.types import Observation
-from benchmarks.common import load_model
 
 KEY = jax.random.key(0)
 

@@ -14,9 +14,10 @@ import aifjax as ax
 from aifjax.traffic import aif_reference as R
 from aifjax.traffic.controller import get_controller
 from aifjax.traffic.model import transitions
+from aifjax.traffic.model_file import load_model
 from aifjax.traffic.replay import replay
 from aifjax.traffic.types import Observation
-from benchmarks.common import load_model, read_traces, stack_runs
+from closedloop.traces import read_traces, stack_runs
 
 
 @pytest.fixture(scope="module")

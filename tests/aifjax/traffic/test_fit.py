@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from aifjax.traffic.fit import fit_likelihood, fitted_model_dict, label_by_count
-from benchmarks.common import PAPER_MODEL, load_model, write_model
+from aifjax.traffic.model_file import PAPER_MODEL, load_model, write_model
 
 EDGES = (0.0, 6.0, 12.0, 18.0, 24.0, 32.0, 1e9)
 

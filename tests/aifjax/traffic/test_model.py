@@ -14,7 +14,7 @@ from aifjax.traffic.model import (
     model_from_dict,
     transitions,
 )
-from benchmarks.common import PAPER_MODEL, dumps_toml, load_model
+from aifjax.traffic.model_file import PAPER_MODEL, dumps_toml, load_model
 
 
 @pytest.fixture(scope="module")
