@@ -3,10 +3,10 @@
 A controller is a bundle of two pure functions over explicit state (STYLE "Functions"):
 
     state = controller.init(params)
-    state, action, trace = controller.step(params, state, obs, key)
+    state, action, trace = controller.step(key, params, state, obs)
 
-Both are written for one simulation; the driver batches them with
-``jax.vmap(controller.step, in_axes=(None, 0, 0, 0))`` (params shared, never copied per slot).
+Both are written for one simulation, key first (STYLE "Functions"); the driver batches them with
+``jax.vmap(controller.step, in_axes=(0, None, 0, 0))`` (params shared, never copied per slot).
 ``action`` is an int32 scalar (0 = NS green, 1 = EW green, `aifjax.traffic.types`); ``trace`` is a
 NamedTuple pytree (possibly empty) describing the decision (SPEC 6.4). ``params`` is whatever the
 constructor documents: `aifjax.traffic.rule_based.RuleBasedParams` for the rule-based controllers,
@@ -35,7 +35,7 @@ from aifjax.traffic.types import ACTION_EW_GREEN, LightPolicy, Observation
 Array = jax.Array
 
 InitFn = Callable[[Any], Any]
-StepFn = Callable[[Any, Any, Observation, Array], tuple[Any, Array, Any]]
+StepFn = Callable[[Array, Any, Any, Observation], tuple[Any, Array, Any]]
 
 
 class EmptyTrace(NamedTuple):
@@ -51,6 +51,8 @@ class Controller:
     init: InitFn
     step: StepFn
     initial_action: int = ACTION_EW_GREEN
+    initial_duration: float | None = None  # s left on the initial green; None: SUMO's program
+    x64: bool = False  # needs jax_enable_x64 (float64 decisions)
 
     def __post_init__(self) -> None:
         if self.light_policy not in ("every_tick", "on_switch"):
