@@ -53,6 +53,7 @@ class Controller:
     initial_action: int = ACTION_EW_GREEN
     initial_duration: float | None = None  # s left on the initial green; None: SUMO's program
     x64: bool = False  # needs jax_enable_x64 (float64 decisions)
+    sensor: str = "paper"  # the sensor channel it reads: SPEC 3's noisy counts
 
     def __post_init__(self) -> None:
         if self.light_policy not in ("every_tick", "on_switch"):

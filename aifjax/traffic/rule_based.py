@@ -84,3 +84,8 @@ def make_rule_based() -> Controller:
 def make_rule_based_fixed() -> Controller:
     """SPEC 5 with the light shown equal to the light logged (re-asserted every tick)."""
     return Controller(name="rule_based_fixed", light_policy="every_tick", init=init, step=step)
+
+
+def default_params() -> RuleBasedParams:
+    """SPEC 5's thresholds and bonuses (the registry's params for both rule-based controllers)."""
+    return RuleBasedParams()

@@ -1,15 +1,45 @@
-"""The sweep end to end on real SUMO (a few short-listed runs), its resumability and executors."""
+"""`python -m benchmarks.sweep` as a user runs it: a subprocess on real SUMO, resumable, both
+executors, interrupted by Ctrl-C and SIGTERM."""
 
 import json
-import tomllib
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pandas as pd
 import pytest
 
 from benchmarks import sweep
-from benchmarks.store import RunStore
+from closedloop.records import RunStore
 
+REPO = Path(__file__).resolve().parents[2]
 FAST = ["--no-timing", "--scenarios", "1", "--workers", "2"]
+METRICS = ["scenario", "controller", "seed", "cum_idle", "cum_co2", "bus_pct", "switches"]
+KEY = ["scenario", "controller", "seed"]
+
+
+def _cli(args, tmp_path, **kwargs):
+    """Starts the sweep command; its pools' temporary folders go under tmp_path/tmp."""
+    env = {**os.environ, "TMPDIR": str(tmp_path / "tmp")}
+    (tmp_path / "tmp").mkdir(exist_ok=True)
+    cmd = [sys.executable, "-m", "benchmarks.sweep", *args]
+    return subprocess.Popen(
+        cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kwargs
+    )
+
+
+def _run_cli(args, tmp_path, timeout=600):
+    proc = _cli(args, tmp_path)
+    out, err = proc.communicate(timeout=timeout)
+    return proc.returncode, out, err
+
+
+def _metrics(path):
+    runs = pd.read_parquet(path / "runs.parquet")
+    return runs[METRICS].sort_values(KEY).reset_index(drop=True)
 
 
 @pytest.mark.parametrize(
@@ -17,30 +47,34 @@ FAST = ["--no-timing", "--scenarios", "1", "--workers", "2"]
     [
         (["--controllers", "nope"], "unknown controller"),
         (["--seeds", "5-3"], "empty"),
-        (["--scenarios", "7"], "drawn from 1-4"),
+        (["--scenarios", "7"], "--scenarios: Expected `int` <= 4"),
+        (["--workers", "0"], "--workers"),
         (["--net", "missing.net.xml", "--routes", "missing.rou.xml"], "file not found"),
         (["--net", "x.net.xml"], "go together"),
-        (["--controllers", "dqn"], "no checkpoint"),
-        (["--min-ready", "-1"], "--min-ready must be >= 0"),
+        (["--min-ready", "-1"], "--min-ready: Expected `int` >= 0"),
     ],
 )
-def test_sweep__bad_configuration_is_a_clear_error_before_any_run(
-    argv, message, tmp_path, capsys, monkeypatch
-):
-    if "dqn" in argv:
-        monkeypatch.setattr(
-            sweep, "dqn_checkpoint_path", lambda cfg, number: tmp_path / "none.ckpt"
-        )
+def test_sweep__bad_configuration_is_a_clear_error_before_any_run(argv, message, tmp_path, capsys):
     code = sweep.main([*argv, "--out", str(tmp_path / "out")])
     assert code == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
 
 
-def test_sweep__writes_results_and_resumes_skipping_finished_runs(tmp_path, capsys):
+def test_sweep__a_missing_checkpoint_is_named(tmp_path, capsys):
+    protocol = (REPO / "configs" / "sweeps" / "quick.toml").read_text()
+    protocol = protocol.replace('"checkpoints/dqn"', f'"{tmp_path}"')
+    (tmp_path / "p.toml").write_text(protocol)
+    argv = ["--config", str(tmp_path / "p.toml"), "--controllers", "dqn", "--out", str(tmp_path)]
+    assert sweep.main(argv) == 2
+    assert f"dqn: no checkpoint for scenario 1 at {tmp_path}/dqn_S1.ckpt" in capsys.readouterr().err
+
+
+def test_sweep__command_writes_results_and_resumes_skipping_finished_runs(tmp_path):
     out = tmp_path / "out"
     argv = [*FAST, "--controllers", "rule_based", "--seeds", "1-2", "--out", str(out)]
-    assert sweep.main(argv) == 0
+    code, _, err = _run_cli(argv, tmp_path)
+    assert code == 0, err
     runs = pd.read_parquet(out / "runs.parquet")
     assert sorted(runs.seed) == [1, 2]
     assert (runs.status == "ok").all()
@@ -56,57 +90,63 @@ def test_sweep__writes_results_and_resumes_skipping_finished_runs(tmp_path, caps
     for fig in ("fig_idle_co2.png", "fig_s4_cumulative_idle.png", "fig_cumulative_switches.png"):
         assert (out / fig).stat().st_size > 1000
 
-    # Interrupted sweep: one finished run lost; the rerun does only that one, identically.
+    # One finished run lost; the rerun does only that one, identically.
     store = RunStore(out)
     keys = sorted(store.done_keys())
     kept = json.loads((store.runs_dir / f"{keys[0]}.json").read_text())
     lost = json.loads((store.runs_dir / f"{keys[1]}.json").read_text())
     (store.runs_dir / f"{keys[1]}.json").unlink()
     mtime = (store.runs_dir / f"{keys[0]}.json").stat().st_mtime_ns
-    capsys.readouterr()
-    assert sweep.main(argv) == 0
-    assert "2 runs (1 already done)" in capsys.readouterr().err
+    code, _, err = _run_cli(argv, tmp_path)
+    assert code == 0, err
+    assert "2 runs (1 already done)" in err
     assert (store.runs_dir / f"{keys[0]}.json").stat().st_mtime_ns == mtime
     assert json.loads((store.runs_dir / f"{keys[0]}.json").read_text()) == kept
     assert json.loads((store.runs_dir / f"{keys[1]}.json").read_text()) == lost
+    assert not list((tmp_path / "tmp").glob("sumo_bridge_pool_*"))
 
 
-# ray.init forks its helper processes from this (JAX-threaded) process, which JAX warns about;
-# the children exec at once, so the warning is expected here and only here.
-@pytest.mark.filterwarnings("ignore:os.fork\\(\\) was called:RuntimeWarning")
-@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
-def test_sweep__ray_executor_gives_the_local_results(tmp_path):
-    import ray  # noqa: F401  (installed by `make install`: the ray extra)
-
-    base = [*FAST, "--controllers", "rule_based", "aif_reference", "--seeds", "3-4"]
-    assert sweep.main([*base, "--out", str(tmp_path / "local"), "--no-report"]) == 0
-    assert (
-        sweep.main([*base, "--out", str(tmp_path / "ray"), "--no-report", "--executor", "ray"]) == 0
-    )
-    cols = ["scenario", "controller", "seed", "cum_idle", "cum_co2", "bus_pct", "switches"]
-    local = pd.read_parquet(tmp_path / "local" / "runs.parquet")
-    remote = pd.read_parquet(tmp_path / "ray" / "runs.parquet")
-    key = ["scenario", "controller", "seed"]
-    local = local[cols].sort_values(key).reset_index(drop=True)
-    remote = remote[cols].sort_values(key).reset_index(drop=True)
+def test_sweep__ray_and_streaming_give_the_local_results(tmp_path):
+    base = [*FAST, "--controllers", "rule_based", "aif_reference", "--seeds", "3-4", "--no-report"]
+    code, _, err = _run_cli([*base, "--out", str(tmp_path / "local")], tmp_path)
+    assert code == 0, err
+    code, _, err = _run_cli([*base, "--out", str(tmp_path / "ray"), "--executor", "ray"], tmp_path)
+    assert code == 0, err
+    local = _metrics(tmp_path / "local")
     assert len(local) == 4
-    pd.testing.assert_frame_equal(local, remote)
+    pd.testing.assert_frame_equal(local, _metrics(tmp_path / "ray"))
     # streaming (rows answer out of step, decisions in batches of 1 or 3) gives the same runs
     stream = [*base, "--workers", "3", "--min-ready", "1", "--out", str(tmp_path / "stream")]
-    assert sweep.main([*stream, "--no-report"]) == 0
-    streamed = pd.read_parquet(tmp_path / "stream" / "runs.parquet")
-    streamed = streamed[cols].sort_values(key).reset_index(drop=True)
-    pd.testing.assert_frame_equal(local, streamed)
+    code, _, err = _run_cli(stream, tmp_path)
+    assert code == 0, err
+    pd.testing.assert_frame_equal(local, _metrics(tmp_path / "stream"))
 
 
-@pytest.mark.parametrize(
-    ("changes", "message"),
-    [({"min_ready": -1}, "min_ready must be an integer >= 0"), ({"min_ready": 3}, "cannot exceed")],
-)
-def test_sweep_config__min_ready_is_checked(changes, message):
-    from benchmarks.sweep_config import SWEEP_DIR, SweepConfigError, parse_sweep
-
-    table = tomllib.loads((SWEEP_DIR / "quick.toml").read_text())
-    table.update(workers=2, **changes)
-    with pytest.raises(SweepConfigError, match=message):
-        parse_sweep(table, "quick.toml")
+@pytest.mark.parametrize("how", ["ctrl-c", "sigterm"])
+def test_sweep__interrupted_saves_finished_runs_says_so_in_one_line_and_resumes(how, tmp_path):
+    out = tmp_path / "out"
+    argv = [*FAST, "--controllers", "rule_based", "--seeds", "1-30", "--out", str(out)]
+    proc = _cli(argv, tmp_path, start_new_session=True)
+    deadline = time.monotonic() + 300
+    while not list((out / "runs").glob("*.json")) and time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.2)
+    if how == "ctrl-c":  # a terminal's Ctrl-C reaches the whole process group
+        os.killpg(proc.pid, signal.SIGINT)
+    else:  # a scheduler's or `timeout`'s SIGTERM reaches the sweep alone
+        proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    lines = [line for line in err.splitlines() if "interrupted" in line]
+    saved = len(RunStore(out).done_keys())
+    assert lines == [
+        f"sweep: interrupted; {saved} of 30 runs saved in {out}; rerun the same command to resume"
+    ]
+    assert 1 <= saved < 30
+    assert not list((tmp_path / "tmp").glob("sumo_bridge_pool_*"))
+    # the rerun picks up where it stopped
+    proc = _cli([*argv, "--no-report"], tmp_path)
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err
+    assert f"30 runs ({saved} already done)" in err

@@ -1,4 +1,4 @@
-"""report.md, summary.csv and figures of a sweep (issue 6), from runs and ticks tables."""
+"""report.md and summary.csv of a sweep (with its figures), from the runs and ticks tables."""
 
 from __future__ import annotations
 
@@ -10,10 +10,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from benchmarks.metrics import METRIC_NAMES
-from benchmarks.stats import paired_comparison
-from benchmarks.store import atomic_write
-from benchmarks.sweep_config import REPO_ROOT
+from closedloop.figures import write_figures
+from closedloop.files import atomic_write
+from closedloop.metrics import METRIC_NAMES
+from closedloop.protocol import REPO_ROOT
+from closedloop.stats import paired_comparison
 
 PUBLISHED = REPO_ROOT / "configs" / "published_results.toml"
 PAPER_METRICS = ("cum_idle", "cum_co2", "bus_pct", "switches")
@@ -34,7 +35,6 @@ PAIRS = (
     ("aif", "rule_based"),
     ("aif", "aif_reference"),
 )
-ACCIDENT_WINDOW = (2000.0, 2300.0)
 
 
 def summarise(runs: pd.DataFrame) -> pd.DataFrame:
@@ -147,103 +147,6 @@ def trip_table(summary: pd.DataFrame) -> str:
         )
         ranking.append(f"- S{scenario}: by cum_idle {by_idle}; by trip time loss {by_loss}")
     return "\n".join(lines) + "\n\nRanking (lowest first):\n" + "\n".join(ranking)
-
-
-# -- figures -----------------------------------------------------------------------------------
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save_png(fig, path: Path) -> None:
-    atomic_write(path, lambda t: fig.savefig(t, dpi=110, format="png"))
-    _plt().close(fig)
-
-
-def figure_bars(runs: pd.DataFrame, path: Path) -> None:
-    plt = _plt()
-    ok = runs[runs["status"] == "ok"].copy()
-    ok["idle_per_tick"] = ok["cum_idle"] / ok["n_ticks"]
-    ok["co2_mmg"] = ok["cum_co2"] / 1e6
-    controllers = sorted(ok["controller"].unique())
-    scenarios = sorted(ok["scenario"].unique())
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    width = 0.8 / max(len(controllers), 1)
-    for ax, col, label in (
-        (axes[0], "idle_per_tick", "mean per-tick idle (s)"),
-        (axes[1], "co2_mmg", "total CO2 (M mg, sum of sampled rates)"),
-    ):
-        for i, c in enumerate(controllers):
-            g = ok[ok.controller == c].groupby("scenario")[col]
-            mean, std = g.mean().reindex(scenarios), g.std(ddof=1).reindex(scenarios)
-            x = np.arange(len(scenarios)) + (i - (len(controllers) - 1) / 2) * width
-            ax.bar(x, mean, width, yerr=std, capsize=3, label=c)
-        ax.set_xticks(np.arange(len(scenarios)), [f"S{s}" for s in scenarios])
-        ax.set_ylabel(label)
-    axes[0].legend(fontsize=8)
-    fig.suptitle("Mean ± 1 std over seeds")
-    fig.tight_layout()
-    _save_png(fig, path)
-
-
-def _cumulative(ticks: pd.DataFrame, value: str) -> pd.DataFrame:
-    """Per (controller, seed): the cumulative `value` at each decision time."""
-    t = ticks.sort_values(["controller", "seed", "time"]).copy()
-    t["cum"] = t.groupby(["controller", "seed"])[value].cumsum()
-    return t
-
-
-def figure_cumulative(
-    ticks: pd.DataFrame, scenario: int, value: str, ylabel: str, ax, window=None
-) -> None:
-    sc = ticks[ticks["scenario"] == scenario]
-    if sc.empty:
-        ax.set_title(f"S{scenario}: no data")
-        return
-    cum = _cumulative(sc, value)
-    for c, g in cum.groupby("controller"):
-        stats_ = g.groupby("time")["cum"].agg(["mean", "std"]).fillna(0.0)
-        ax.plot(stats_.index, stats_["mean"], label=c)
-        ax.fill_between(
-            stats_.index, stats_["mean"] - stats_["std"], stats_["mean"] + stats_["std"], alpha=0.2
-        )
-    if window is not None:
-        ax.axvspan(*window, color="red", alpha=0.1, label="accident window")
-    ax.set_xlabel("simulation time (s)")
-    ax.set_ylabel(ylabel)
-    ax.set_title(f"S{scenario}")
-    ax.legend(fontsize=8)
-
-
-def write_figures(runs: pd.DataFrame, ticks: pd.DataFrame, out: Path) -> list[str]:
-    plt = _plt()
-    names = []
-    if (runs.get("status") == "ok").any():
-        figure_bars(runs, out / "fig_idle_co2.png")
-        names.append("fig_idle_co2.png")
-    if ticks.empty:
-        return names
-    ticks = ticks.copy()
-    ticks["idle_total"] = ticks["idle_ns"] + ticks["idle_ew"]
-    ticks = ticks.sort_values(["scenario", "controller", "seed", "time"])
-    prev = ticks.groupby(["scenario", "controller", "seed"])["phase"].shift()
-    ticks["switch"] = (prev.notna() & (ticks["phase"] != prev)).astype(int)
-    fig, ax = plt.subplots(figsize=(7, 4))
-    figure_cumulative(ticks, 4, "idle_total", "cumulative idle (s)", ax, window=ACCIDENT_WINDOW)
-    fig.tight_layout()
-    _save_png(fig, out / "fig_s4_cumulative_idle.png")
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for ax, s in zip(axes, (2, 4), strict=True):
-        figure_cumulative(ticks, s, "switch", "cumulative switches", ax)
-    fig.tight_layout()
-    _save_png(fig, out / "fig_cumulative_switches.png")
-    return [*names, "fig_s4_cumulative_idle.png", "fig_cumulative_switches.png"]
 
 
 def write_report(runs: pd.DataFrame, ticks: pd.DataFrame, out: Path, cfg: Any) -> Path:

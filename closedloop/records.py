@@ -1,4 +1,5 @@
-"""Sweep results on disk: one file pair per finished run, written atomically, merged at the end.
+"""Sweep results: each run's row and tick columns, on disk one file pair per finished run,
+written atomically as it finishes, merged at the end.
 
 A run's key is (scenario, controller, seed, config hash). `runs/<key>.json` (its row of
 runs.parquet) is written after `ticks/<key>.parquet` (its per-tick records), each through a
@@ -10,8 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -21,28 +20,14 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from closedloop.driver import RunOutput
+from closedloop.files import atomic_write
+
+Record = tuple[str, dict[str, Any], dict[str, np.ndarray] | None]  # (key, row, ticks)
+
 
 def run_key(scenario: int, controller: str, seed: int, config_hash: str) -> str:
     return f"S{scenario}__{controller}__seed{seed}__{config_hash}"
-
-
-def atomic_write(path: str | Path, write) -> None:
-    """`write(tmp_path)` into a temporary file beside `path`, fsync, then `os.replace` it, so
-    readers never see a partial file (an interrupted write leaves the old one)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        with open(tmp, "rb") as f:
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _json_safe(value: Any) -> Any:
@@ -54,6 +39,8 @@ def _json_safe(value: Any) -> Any:
 
 
 class RunStore:
+    """The per-run files of one output folder."""
+
     def __init__(self, out_dir: str | Path):
         self.out = Path(out_dir)
         self.runs_dir = self.out / "runs"
@@ -94,3 +81,40 @@ class RunStore:
             if p.is_file():
                 frames.append(pd.read_parquet(p))
         return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def run_records(
+    scenario: int, controller: str, h: str, network: str, outputs: Iterable[RunOutput]
+) -> list[Record]:
+    """Each finished run's key, its row of runs.parquet and its tick columns (None if failed)."""
+    records = []
+    for out in outputs:
+        s = out.summary
+        row: dict[str, Any] = {
+            "scenario": scenario,
+            "controller": controller,
+            "seed": out.seed,
+            "config_hash": h,
+            "network": network,
+            "sumo_version": s.sumo_version,
+            "status": "failed" if s.failed else "ok",
+            "error": s.error if s.failed else "",
+        }
+        row.update(out.metrics)
+        if not s.failed:
+            row.update({f"trip_{k}": v for k, v in s.truth.items()})
+            row["end_time"] = s.end_time
+            row["retried"] = s.retried
+            row["truncated"] = s.truncated  # cut at max_time before the network was empty
+            row.update({f"event_{k}": v for k, v in s.events.items()})
+        ticks = None
+        if out.ticks:
+            n = len(out.ticks["tick"])
+            ticks = {
+                "scenario": np.full(n, scenario, np.int64),
+                "controller": np.full(n, controller, object),
+                "seed": np.full(n, out.seed, np.int64),
+                **out.ticks,
+            }
+        records.append((run_key(scenario, controller, out.seed, h), row, ticks))
+    return records

@@ -1,4 +1,4 @@
-"""Paired comparisons of two controllers over common seeds (report, issue 6)."""
+"""Paired comparisons of two controllers over common seeds (the report's tables)."""
 
 from __future__ import annotations
 
@@ -19,7 +19,11 @@ class PairedComparison(NamedTuple):
 def paired_comparison(
     a: np.ndarray, b: np.ndarray, *, resamples: int = 10_000, seed: int = 0
 ) -> PairedComparison:
-    """Mean of a - b over paired samples, its 95 % bootstrap interval, and a Wilcoxon p-value."""
+    """Mean of a - b over paired samples, its 95 % bootstrap interval, and a Wilcoxon p-value.
+
+    Pairs with a non-finite difference are dropped. The interval is scipy's percentile bootstrap
+    (an interval of a single pair, or of identical differences, is that value).
+    """
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
     if a.shape != b.shape or a.ndim != 1:
@@ -27,15 +31,18 @@ def paired_comparison(
     d = a - b
     d = d[np.isfinite(d)]
     n = d.size
+    nan = float("nan")
     if n == 0:
-        nan = float("nan")
         return PairedComparison(0, nan, nan, nan, nan)
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, n, size=(resamples, n))
-    boot = d[idx].mean(axis=1)
-    low, high = np.percentile(boot, [2.5, 97.5])
+    mean = float(d.mean())
+    if n == 1 or np.all(d == d[0]):
+        low = high = mean  # no spread to resample
+    else:
+        ci = stats.bootstrap(
+            (d,), np.mean, n_resamples=resamples, method="percentile", rng=seed
+        ).confidence_interval
+        low, high = float(ci.low), float(ci.high)
+    p = nan
     if n >= 2 and np.any(d != 0):
         p = float(stats.wilcoxon(d, zero_method="wilcox", alternative="two-sided").pvalue)
-    else:
-        p = float("nan")
-    return PairedComparison(n, float(d.mean()), float(low), float(high), p)
+    return PairedComparison(n, mean, low, high, p)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from benchmarks.stats import paired_comparison
+from closedloop.stats import paired_comparison
 
 
 def test_paired_comparison__shift_is_detected_and_interval_covers_it():

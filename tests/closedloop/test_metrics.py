@@ -2,7 +2,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from benchmarks.metrics import run_metrics
+from closedloop.metrics import run_metrics
 
 
 def test_run_metrics__reproduces_published_summaries(reference_dir):

@@ -22,15 +22,17 @@ import numpy as np
 from aifjax.traffic.controller import Controller
 from aifjax.traffic.sensor import SensorConfig, observe, tick_keys
 from aifjax.traffic.types import Measurement
-from benchmarks.metrics import run_metrics
+from closedloop.metrics import run_metrics
 from closedloop.traces import PHASE_OF_ACTION
-from sumo_bridge.pool import RowFeeder, SumoPool, action_phases
-from sumo_bridge.scenario import Scenario
-from sumo_bridge.types import RunFailure, RunSummary, TickBatch
-
-# SPEC 5: the published rule-based runner starts the EW green with 10 s left; the others set the
-# phase and leave SUMO's 42 s duration.
-INITIAL_DURATION_S = {"rule_based": 10.0, "rule_based_fixed": 10.0}
+from sumo_bridge import (
+    RowFeeder,
+    RunFailure,
+    RunSummary,
+    Scenario,
+    SumoPool,
+    TickBatch,
+    action_phases,
+)
 
 TICK_FIELDS = ("time", "count", "heavy", "bus", "idle", "co2", "phase_shown", "weather", "pending")
 
@@ -76,7 +78,7 @@ def _decide_fn(controller: Controller, sensor: SensorConfig):
     def one(params, state, meas, root, tick):
         sensor_key, controller_key = tick_keys(root, tick)
         obs = observe(sensor_key, meas, sensor)
-        new_state, action, trace = controller.step(params, state, obs, controller_key)
+        new_state, action, trace = controller.step(controller_key, params, state, obs)
         return new_state, action, trace, obs
 
     batched = jax.vmap(one, in_axes=(None, 0, 0, 0, 0))
@@ -187,7 +189,7 @@ def stream_runs(
     w = pool.workers
     light = dict(
         initial_phase=int(pool.scenario.signal.action_phases[controller.initial_action]),
-        initial_duration=INITIAL_DURATION_S.get(controller.name),
+        initial_duration=controller.initial_duration,
     )
     feeder = RowFeeder(pool, seeds, **light)
     if not seeds:

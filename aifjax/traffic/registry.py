@@ -1,0 +1,204 @@
+"""Controllers by name: ``make(name, **options) -> (Controller, params)`` (gymnax's `make`).
+
+What is particular to a controller lives in its `Registration`, never in an ``if name == ...``
+elsewhere: its constructor, where its params come from (a model file, a checkpoint, constants),
+which model-file settings become its options, how the bridge drives its light, how long the
+initial green lasts, whether it needs float64, and which sensor channel it reads. Adding a
+controller is one module with a constructor and one `register(Registration(...))`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any, Literal
+
+import jax
+
+from aifjax.traffic.controller import Controller
+from aifjax.traffic.model import ModelSpec
+from aifjax.traffic.model_file import PAPER_MODEL, load_model
+from aifjax.traffic.types import LightPolicy
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+# Where a controller's params come from: the model file's TrafficModel, a trained checkpoint, or
+# the controller's own defaults (its constructor module's `default_params()`).
+ParamsSource = Literal["model", "checkpoint", "defaults"]
+# Which sensor channel a controller reads: SPEC 3's noisy counts.
+Sensor = Literal["paper"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Registration:
+    """Everything the driver, the sweep and the loaders need to know about one controller."""
+
+    name: str
+    constructor: str  # "module:function" taking keyword options, returning a Controller
+    params: ParamsSource
+    light_policy: LightPolicy = "every_tick"
+    initial_duration: float | None = None  # s left on the initial green; None: SUMO's program
+    x64: bool = False  # decides in float64: `make` refuses it unless jax_enable_x64 is on
+    sensor: Sensor = "paper"
+    # The model file's settings that become constructor options (read when params = "model").
+    model_options: Callable[[ModelSpec], dict[str, Any]] | None = None
+    # Checkpoint path relative to the repository, {scenario} = the disturbance set's number.
+    checkpoint: str | None = None
+
+
+_REGISTRY: dict[str, Registration] = {}
+
+
+def register(registration: Registration) -> None:
+    """Adds (or replaces) the controller ``registration.name``."""
+    if not isinstance(registration.name, str) or not registration.name:
+        raise ValueError(f"controller name must be a non-empty string, got {registration.name!r}")
+    if registration.params not in ("model", "checkpoint", "defaults"):
+        raise ValueError(f"{registration.name}: params must be model, checkpoint or defaults")
+    if registration.params == "checkpoint" and registration.checkpoint is None:
+        raise ValueError(f"{registration.name}: a checkpoint controller needs a checkpoint path")
+    _REGISTRY[registration.name] = registration
+
+
+def names() -> tuple[str, ...]:
+    """The registered controller names, sorted."""
+    return tuple(sorted(_REGISTRY))
+
+
+def registration(name: str) -> Registration:
+    """The registration of ``name``; an unknown name is a KeyError listing the known ones."""
+    if name not in _REGISTRY:
+        raise KeyError(f"unknown controller {name!r}; known controllers: {', '.join(names())}")
+    return _REGISTRY[name]
+
+
+def _import(target: str) -> Callable[..., Any]:
+    module_name, _, attr = target.partition(":")
+    return getattr(importlib.import_module(module_name), attr)
+
+
+def checkpoint_path(
+    name: str, scenario: int | None = None, checkpoint: str | Path | None = None
+) -> Path:
+    """The checkpoint a checkpoint controller loads: ``checkpoint`` if given, else its
+    registration's path for ``scenario``."""
+    reg = registration(name)
+    if checkpoint is not None:
+        return Path(checkpoint)
+    if reg.checkpoint is None:
+        raise ValueError(f"controller {name!r} reads no checkpoint")
+    if scenario is None and "{scenario}" in reg.checkpoint:
+        raise ValueError(f"controller {name!r}: its checkpoint depends on the scenario; give one")
+    return REPO_ROOT / reg.checkpoint.format(scenario=scenario)
+
+
+def source_files(
+    name: str,
+    *,
+    model: str | Path | None = None,
+    checkpoint: str | Path | None = None,
+    scenario: int | None = None,
+) -> tuple[Path, ...]:
+    """The files that determine ``make``'s result with these arguments (for content hashes)."""
+    reg = registration(name)
+    if reg.params == "model":
+        return (Path(model or PAPER_MODEL),)
+    if reg.params == "checkpoint":
+        return (checkpoint_path(name, scenario, checkpoint),)
+    return ()
+
+
+def make(
+    name: str,
+    *,
+    model: str | Path | None = None,
+    checkpoint: str | Path | None = None,
+    scenario: int | None = None,
+    **options: Any,
+) -> tuple[Controller, Any]:
+    """Builds the controller ``name`` and its params.
+
+    ``model``: the model TOML for controllers whose params are a `TrafficModel` (default
+    configs/models/paper.toml; its mode settings become options, which ``options`` override).
+    ``checkpoint`` or ``scenario``: the checkpoint of a trained controller (default: its
+    registration's path for ``scenario``). A missing file is a FileNotFoundError naming it.
+    """
+    reg = registration(name)
+    if reg.x64 and not jax.config.jax_enable_x64:
+        raise ValueError(
+            f"controller {name!r} decides in float64: enable it first with "
+            'jax.config.update("jax_enable_x64", True)'
+        )
+    if reg.params == "model":
+        spec = load_model(model or PAPER_MODEL)
+        options = {**(reg.model_options(spec) if reg.model_options else {}), **options}
+        params = spec.model
+    elif reg.params == "checkpoint":
+        path = checkpoint_path(name, scenario, checkpoint)
+        if not path.is_file():
+            raise FileNotFoundError(f"{name}: no checkpoint at {path}")
+        params = _import(reg.constructor.partition(":")[0] + ":load_policy")(path)
+    else:
+        params = _import(reg.constructor.partition(":")[0] + ":default_params")()
+    controller = _import(reg.constructor)(**options)
+    if not isinstance(controller, Controller):
+        kind = type(controller).__name__
+        raise TypeError(f"constructor of {name!r} returned {kind}, not Controller")
+    controller = dataclasses.replace(
+        controller,
+        name=reg.name,
+        light_policy=reg.light_policy,
+        initial_duration=reg.initial_duration,
+        x64=reg.x64,
+        sensor=reg.sensor,
+    )
+    return controller, params
+
+
+def _reference_options(spec: ModelSpec) -> dict[str, Any]:
+    return {"horizon": spec.reference.horizon}
+
+
+def _paper_options(spec: ModelSpec) -> dict[str, Any]:
+    p = spec.paper
+    return {
+        "horizon": p.horizon,
+        "depth": p.depth,
+        "rescale": p.rescale,
+        "mi_estimator": p.mi_estimator,
+    }
+
+
+def _builtin() -> Mapping[str, Registration]:
+    # SPEC 5: the published rule-based runner starts the EW green with 10 s left; the others set
+    # the phase and leave SUMO's 42 s duration.
+    rule = dict(constructor="aifjax.traffic.rule_based:make_rule_based", params="defaults")
+    return {
+        r.name: r
+        for r in (
+            Registration("rule_based", **rule, light_policy="on_switch", initial_duration=10.0),
+            Registration("rule_based_fixed", **rule, initial_duration=10.0),
+            Registration(
+                "aif_reference",
+                "aifjax.traffic.aif_reference:make_aif_reference",
+                "model",
+                x64=True,
+                model_options=_reference_options,
+            ),
+            Registration(
+                "aif", "aifjax.traffic.aif:make_aif", "model", model_options=_paper_options
+            ),
+            Registration(
+                "dqn",
+                "aifjax.traffic.dqn:make_dqn",
+                "checkpoint",
+                checkpoint="checkpoints/dqn/dqn_S{scenario}.ckpt",
+            ),
+        )
+    }
+
+
+for _registration in _builtin().values():
+    register(_registration)

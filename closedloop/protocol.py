@@ -1,0 +1,125 @@
+"""Sweep protocols (configs/sweeps/*.toml) as a frozen, validated msgspec Struct.
+
+Everything a sweep reads from its protocol is checked here, before any simulation starts; an error
+names the source and the field (`SweepConfigError`).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any
+
+import msgspec
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SWEEP_DIR = REPO_ROOT / "configs" / "sweeps"
+SCENARIO_NUMBERS = (1, 2, 3, 4)
+
+Positive = Annotated[int, msgspec.Meta(ge=1)]
+ScenarioNumber = Annotated[int, msgspec.Meta(ge=1, le=4)]
+
+
+class SweepConfigError(ValueError):
+    """A sweep protocol is malformed; the message names the source and the field."""
+
+
+class SweepConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    name: str
+    network: str  # scenario name in configs/scenarios/ or a path to a scenario TOML
+    scenarios: Annotated[tuple[ScenarioNumber, ...], msgspec.Meta(min_length=1)]  # S1-S4
+    controllers: Annotated[tuple[str, ...], msgspec.Meta(min_length=1)]
+    seeds: tuple[int, ...]  # in the TOML: "A-B" (inclusive), one integer or a list
+    workers: Positive
+    chunk: Positive  # seeds per job (a Ray task); runs are written one by one as they end
+    model: str  # AIF model TOML
+    dqn_checkpoints: str  # folder with one checkpoint per scenario, dqn_S<N>.ckpt
+    net_file: str | None = None  # user-provided network (--net), with routes
+    route_file: str | None = None
+    # A guard, not part of the protocol: runs end when the network is empty (about 3,650 s); a
+    # policy that gridlocks the junction (no teleports) is cut here and marked truncated.
+    max_time: Annotated[float, msgspec.Meta(gt=0)] = 4000.0
+    # Decide as soon as this many of the `workers` rows have a fresh tick, while the others step
+    # on (SumoPool.tick); 0 = lockstep. Results are the same either way, only the speed differs.
+    min_ready: Annotated[int, msgspec.Meta(ge=0)] = 0
+
+    def __post_init__(self) -> None:
+        if self.min_ready > self.workers:
+            raise ValueError(
+                f"min_ready ({self.min_ready}) cannot exceed workers ({self.workers})"
+            )
+        if (self.net_file is None) != (self.route_file is None):
+            raise ValueError("--net and --routes (net_file and route_file) go together")
+
+    def replace(self, **changes: Any) -> SweepConfig:
+        """A copy with ``changes``, validated like the TOML."""
+        return parse_sweep({**self.to_dict(), **changes}, "<sweep>")
+
+    def to_dict(self) -> dict[str, Any]:
+        return msgspec.structs.asdict(self)
+
+
+def parse_seeds(value: Any, source: str = "<seeds>") -> tuple[int, ...]:
+    """'A-B' (inclusive), a single integer, or a list of integers; never empty."""
+    shape_error = SweepConfigError(
+        f"{source}: seeds must be 'A-B', an integer or a list, got {value!r}"
+    )
+    if isinstance(value, bool):
+        raise shape_error
+    if isinstance(value, int):
+        seeds: list[int] = [value]
+    elif isinstance(value, str):
+        text = value.strip()
+        try:
+            if "-" in text:
+                first, last = (int(x) for x in text.split("-", 1))
+                seeds = list(range(first, last + 1))
+            else:
+                seeds = [int(text)]
+        except ValueError as err:
+            raise SweepConfigError(
+                f"{source}: seeds must look like 'A-B' or 'N', got {value!r}"
+            ) from err
+    elif isinstance(value, list | tuple) and all(type(x) is int for x in value):
+        seeds = list(value)
+    else:
+        raise shape_error
+    if not seeds:
+        raise SweepConfigError(f"{source}: the seed range {value!r} is empty")
+    if any(s < 0 for s in seeds):
+        raise SweepConfigError(f"{source}: seeds must be >= 0, got {value!r}")
+    if len(set(seeds)) != len(seeds):
+        raise SweepConfigError(f"{source}: seeds repeat in {value!r}")
+    return tuple(seeds)
+
+
+def parse_sweep(table: dict[str, Any], source: str = "<sweep>") -> SweepConfig:
+    """A protocol table (a parsed TOML) as a `SweepConfig`; errors name ``source`` and the field."""
+    table = dict(table)
+    if "seeds" in table:
+        table["seeds"] = parse_seeds(table["seeds"], f"{source}: seeds")
+    try:
+        return msgspec.convert(table, SweepConfig)
+    except msgspec.ValidationError as err:
+        raise SweepConfigError(f"{source}: {err}") from None
+
+
+def load_sweep(path: str | Path) -> SweepConfig:
+    """Reads a sweep TOML (a path, or a name in configs/sweeps/)."""
+    p = Path(path)
+    if not p.suffix and not p.exists():
+        p = SWEEP_DIR / f"{path}.toml"
+    if not p.is_file():
+        raise SweepConfigError(f"sweep config not found: {path}")
+    with p.open("rb") as f:
+        try:
+            table = tomllib.load(f)
+        except tomllib.TOMLDecodeError as err:
+            raise SweepConfigError(f"{p}: not valid TOML: {err}") from err
+    return parse_sweep(table, str(p))
+
+
+def resolve_path(path: str | Path) -> Path:
+    """A protocol's path: absolute as given, relative to the repository otherwise."""
+    p = Path(path)
+    return p if p.is_absolute() else REPO_ROOT / p

@@ -1,0 +1,132 @@
+"""A protocol's scenarios and controllers, resolved and hashed before any simulation starts.
+
+Each (scenario, controller) of a sweep gets a config hash of everything its runs depend on: the
+network, signal, demand, disturbances and simulation options, the SUMO version, a user network's
+file contents, the run cut-off, and the controller's name, options and source files (model file or
+checkpoint). A run's key carries it, so a rerun skips exactly the runs already done.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import tomllib
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from aifjax.traffic import registry
+from aifjax.traffic.controller import Controller
+from closedloop.files import config_hash
+from closedloop.protocol import REPO_ROOT, SweepConfig, SweepConfigError, resolve_path
+from closedloop.records import run_key
+from sumo_bridge import Scenario, load_scenario, sumo_version
+from sumo_bridge.scenario import NetworkFiles, parse_scenario
+
+USER_SCENARIO = REPO_ROOT / "configs" / "scenarios" / "reference.toml"
+
+
+@dataclass(frozen=True)
+class Job:
+    """A chunk of seeds of one (scenario, controller): a Ray task (locally, a stream)."""
+
+    scenario: int
+    controller: str
+    seeds: tuple[int, ...]
+
+
+def scenario_for(cfg: SweepConfig, number: int) -> Scenario:
+    """The sweep's network with the disturbances of S<number>."""
+    if cfg.net_file is None:
+        return load_scenario(cfg.network, f"S{number}")
+    # The user's files with the paper scenario's direction mapping, signal and disturbances.
+    with USER_SCENARIO.open("rb") as f:
+        table = tomllib.load(f)
+    table["name"] = "user"
+    table["network"] = {
+        "kind": "files",
+        "net_file": str(Path(cfg.net_file).resolve()),
+        "route_files": [str(Path(cfg.route_file).resolve())],
+    }
+    return parse_scenario(table, "--net/--routes").with_disturbances(f"S{number}")
+
+
+def _make_args(cfg: SweepConfig, name: str, number: int) -> dict[str, Any]:
+    """`registry.make`'s file arguments for ``name`` in S<number> under this protocol."""
+    reg = registry.registration(name)
+    if reg.params == "model":
+        return {"model": resolve_path(cfg.model)}
+    if reg.params == "checkpoint":
+        template = Path(reg.checkpoint or "").name.format(scenario=number)
+        return {"checkpoint": resolve_path(cfg.dqn_checkpoints) / template}
+    return {}
+
+
+@functools.cache
+def _made(name: str, files: tuple[tuple[str, Any], ...]) -> tuple[Controller, Any, str]:
+    """One Controller object per (name, files), so the driver's jitted step (cached on it)
+    compiles once per sweep; with the hash of what determines it."""
+    args = dict(files)
+    controller, params = registry.make(name, **args)
+    contents = [p.read_bytes().hex() for p in registry.source_files(name, **args)]
+    facts = {k: v for k, v in asdict(registry.registration(name)).items() if not callable(v)}
+    return controller, params, config_hash(name, facts, contents)
+
+
+def controller_setup(cfg: SweepConfig, name: str, number: int) -> tuple[Controller, Any, str]:
+    """(controller, params, hash of what determines them) of ``name`` in scenario S<number>."""
+    args = _make_args(cfg, name, number)
+    checkpoint = args.get("checkpoint")
+    if checkpoint is not None and not Path(checkpoint).is_file():
+        raise SweepConfigError(
+            f"{name}: no checkpoint for scenario {number} at {checkpoint} "
+            f"(train one: python -m benchmarks.train_dqn --scenario {number} --ship)"
+        )
+    return _made(name, tuple(sorted((k, str(v)) for k, v in args.items())))
+
+
+def scenario_hash(scenario: Scenario, max_time: float) -> str:
+    """Everything a run's results depend on besides the controller."""
+    files = []
+    if isinstance(scenario.network, NetworkFiles):
+        paths = (scenario.network.net_file, *scenario.network.route_files)
+        files = [hashlib.sha256(Path(p).read_bytes()).hexdigest() for p in paths]
+    return config_hash(
+        scenario.content_hash(),
+        asdict(scenario.disturbances),
+        asdict(scenario.simulation),
+        sumo_version(),
+        files,
+        max_time,
+    )
+
+
+def validate(cfg: SweepConfig) -> dict[tuple[int, str], str]:
+    """Checks the whole sweep; returns the config hash of each (scenario, controller)."""
+    known = registry.names()
+    unknown = [c for c in cfg.controllers if c not in known]
+    if unknown:
+        raise SweepConfigError(f"unknown controller(s) {unknown}; known: {', '.join(known)}")
+    for p in (cfg.net_file, cfg.route_file):
+        if p is not None and not Path(p).is_file():
+            raise SweepConfigError(f"file not found: {p}")
+    hashes = {}
+    for number in cfg.scenarios:
+        scenario_key = scenario_hash(scenario_for(cfg, number), cfg.max_time)
+        for name in cfg.controllers:
+            _, _, h = controller_setup(cfg, name, number)
+            hashes[(number, name)] = config_hash(scenario_key, h)
+    return hashes
+
+
+def plan(cfg: SweepConfig, hashes: dict[tuple[int, str], str], done: set[str]) -> list[Job]:
+    """The jobs still to run: per (scenario, controller), the seeds whose key is not ``done``,
+    in chunks of ``cfg.chunk``."""
+    jobs = []
+    for number in cfg.scenarios:
+        for name in cfg.controllers:
+            h = hashes[(number, name)]
+            todo = [s for s in cfg.seeds if run_key(number, name, s, h) not in done]
+            for i in range(0, len(todo), cfg.chunk):
+                jobs.append(Job(number, name, tuple(todo[i : i + cfg.chunk])))
+    return jobs
