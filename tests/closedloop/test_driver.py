@@ -6,10 +6,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from aifjax.traffic.controller import get_controller
-from aifjax.traffic.rule_based import RuleBasedParams
+from aifjax.traffic.registry import make
 from aifjax.traffic.sensor import SensorConfig
-from benchmarks.driver import run_chunk, stream_runs
+from closedloop.driver import run_chunk, stream_runs
 from sumo_bridge.types import LEAVE_LIGHT, RunFailure, RunSummary, empty_batch
 
 
@@ -82,7 +81,7 @@ class FakePool:
 
 def test_run_chunk__masks_finished_and_padding_rows_and_records_each_run():
     pool = FakePool(workers=3, lengths={1: 12, 2: 5}, failing={2})
-    outs = run_chunk(pool, get_controller("rule_based"), RuleBasedParams(), [1, 2], SensorConfig())
+    outs = run_chunk(pool, *make("rule_based"), [1, 2], SensorConfig())
     assert [o.seed for o in outs] == [1, 2]  # the padding row yields nothing
     assert len(outs[0].ticks["tick"]) == 12 and list(outs[0].ticks["tick"]) == list(range(1, 13))
     assert len(outs[1].ticks["tick"]) == 5  # recorded up to its end, then masked
@@ -94,7 +93,7 @@ def test_run_chunk__masks_finished_and_padding_rows_and_records_each_run():
 
 def test_run_chunk__on_switch_sets_the_light_only_when_the_decision_changes():
     pool = FakePool(workers=2, lengths={1: 20, 2: 20})
-    out = run_chunk(pool, get_controller("rule_based"), RuleBasedParams(), [1, 2], SensorConfig())
+    out = run_chunk(pool, *make("rule_based"), [1, 2], SensorConfig())
     actions = out[0].ticks["action"]
     previous = np.concatenate([[1], actions[:-1]])  # EW green before the first decision
     np.testing.assert_array_equal(out[0].ticks["light_set"], actions != previous)
@@ -107,9 +106,7 @@ def test_run_chunk__on_switch_sets_the_light_only_when_the_decision_changes():
 
 @pytest.mark.parametrize("name", ["rule_based_fixed", "aif_reference"])
 def test_run_chunk__every_tick_controllers_set_the_light_at_every_live_tick(name):
-    from benchmarks.common import controller_and_params
-
-    controller, params = controller_and_params(name)
+    controller, params = make(name)
     pool = FakePool(workers=2, lengths={1: 6, 2: 4})
     outs = run_chunk(pool, controller, params, [1, 2], SensorConfig())
     assert all(o.ticks["light_set"].all() for o in outs)
@@ -120,7 +117,7 @@ def test_run_chunk__every_tick_controllers_set_the_light_at_every_live_tick(name
 
 def test_stream_runs__refills_rows_and_streaming_gives_the_lockstep_outputs():
     lengths = {1: 7, 2: 3, 3: 5, 4: 9, 5: 2}
-    controller, params = get_controller("rule_based"), RuleBasedParams()
+    controller, params = make("rule_based")
     lockstep = FakePool(workers=2, lengths=lengths)
     ref = run_chunk(lockstep, controller, params, [1, 2, 3, 4, 5], SensorConfig())
     assert [o.seed for o in ref] == [1, 2, 3, 4, 5]
@@ -146,8 +143,7 @@ def test_stream_runs__rejects_duplicate_seeds():
         list(
             stream_runs(
                 FakePool(2, {1: 3}),
-                get_controller("rule_based"),
-                RuleBasedParams(),
+                *make("rule_based"),
                 [1, 1],
                 SensorConfig(),
             )
