@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from sumo_bridge import SumoPool, load_scenario, run_batch, sumo_version
+from sumo_bridge.floors import bare_runs, echo_runs, relay_runs
 
 _LEAVE: dict[int, np.ndarray] = {}
 
@@ -141,10 +142,10 @@ def main(argv: list[str] | None = None) -> dict:
         bare_pool = pool
         if bare_workers != args.workers:
             bare_pool = stack.enter_context(make_pool(bare_workers))
-            bare_pool.bare_runs(seeds[:bare_workers])
-        pool.bare_runs(seeds[: args.workers])  # warm-up: workers imported libsumo, files cached
+            bare_runs(bare_pool, seeds[:bare_workers])
+        bare_runs(pool, seeds[: args.workers])  # warm-up: workers imported libsumo, files cached
         for _ in range(args.repeats):
-            bare = timed("bare", bare_pool, lambda: bare_pool.bare_runs(seeds))
+            bare = timed("bare", bare_pool, lambda: bare_runs(bare_pool, seeds))
             results = timed(
                 "bridge",
                 pool,
@@ -152,14 +153,12 @@ def main(argv: list[str] | None = None) -> dict:
                     scenario, seeds, _leave_light, pool=pool, initial_phase=None, min_ready=ready
                 ),
             )
-            timed("plain", bare_pool, lambda: bare_pool.bare_runs(seeds, trip_outputs=False))
+            timed("plain", bare_pool, lambda: bare_runs(bare_pool, seeds, trip_outputs=False))
             if args.floor:  # both in the bridge's workers
-                relayed = timed("relay", pool, lambda: pool.bare_runs(seeds, relay=True))
-                trips = pool.relayed
+                relayed, trips = timed("relay", pool, lambda: relay_runs(pool, seeds))
                 if relayed != bare:
                     raise SystemExit(f"relay floor: traffic differs ({relayed} vs {bare})")
-                echoed = timed("echo", pool, lambda: pool.echo_runs(seeds))
-                records = pool.relayed
+                echoed, records = timed("echo", pool, lambda: echo_runs(pool, seeds))
     ends_bare = [end for _, end in bare]
     ends_bridge = [r.summary.end_time for r in results]
     if ends_bare != ends_bridge:

@@ -1,14 +1,13 @@
 """A supervised pool of libsumo worker processes, stepped in lockstep or streamed.
 
-Each worker is a process started with the `spawn` method; it imports libsumo and numpy, never JAX,
-and hosts one simulation at a time. `tick(phases) -> TickBatch` has fixed shapes (B,) and (B, D),
-where B is the batch size given to `start` (at most the number of workers; rows beyond the seeds
-are padding, done from the start). Rows whose runs ended are masked (`done`), never dropped, so the
-controller sees the same shapes from the first tick to the last. In lockstep (`min_ready=None`)
-every running row answers each call; streaming (`min_ready=k`) returns as soon as k rows have, and
-the others are still stepping (neither valid nor done). `launch(row, seed)` starts a new run in a
-row whose run has ended; its first tick arrives with a later call. `run_batch` runs any number of
-seeds that way.
+Each worker (sumo_bridge.slots) hosts one simulation at a time. `tick(phases) -> TickBatch` has
+fixed shapes (B,) and (B, D), where B is the batch size given to `start` (at most the number of
+workers; rows beyond the seeds are padding, done from the start). Rows whose runs ended are masked
+(`done`), never dropped, so the controller sees the same shapes from the first tick to the last.
+In lockstep (`min_ready=None`) every running row answers each call; streaming (`min_ready=k`)
+returns as soon as k rows have, and the others are still stepping (neither valid nor done).
+`launch(row, seed)` starts a new run in a row whose run has ended; its first tick arrives with a
+later call (sumo_bridge.feeder runs any number of seeds that way).
 
 Supervision: a worker that crashes, hangs past `timeout_s` (counted from the message it has not
 answered) or raises produces a `BridgeError` naming the scenario and seed; the pool kills it,
@@ -20,44 +19,36 @@ run's outcome. `close()` (also on Ctrl-C through the context manager, and at int
 shuts every worker down and removes `out_root`, the pool's folder for the runs' SUMO outputs (a
 killed worker cannot remove its own); workers also die with their parent (Linux
 PR_SET_PDEATHSIG, which follows the *thread* that started them: create and tick the pool from a
-thread that outlives it, e.g. the main thread). Workers do not re-import the driver's __main__
-module, so a driver that imports JAX never gets JAX into its workers. Workers are not bound to a
-scenario: `set_scenario` switches the pool between runs.
+thread that outlives it, e.g. the main thread). Workers are not bound to a scenario:
+`set_scenario` switches the pool between runs.
 
-Messages are small binary frames (sumo_bridge.wire) over two OS pipes per worker: per tick a phase
-code down and a fixed-layout record up, each one read syscall. Measurement per tick (SPEC 4) uses
-12 per-edge aggregates plus type look-ups cached per vehicle ("edge", the default) or 4 edge
-queries, one vehicle list and two calls per vehicle on the incoming edges ("ordered", the
-published summation order). With no more workers than cores, a worker polls for `spin_s` before it
-sleeps on its pipe (SPIN_S).
+Per tick a phase code goes down and a fixed-layout record comes up (sumo_bridge.wire), each one
+read syscall. Measurement per tick (SPEC 4, sumo_bridge.measure) is "edge" (per-edge aggregates,
+the default) or "ordered" (the published summation order). With no more workers than cores, a
+worker polls for `spin_s` before it sleeps on its pipe (SPIN_S).
 """
 
 from __future__ import annotations
 
-import contextlib
 import logging
-import multiprocessing as mp
 import os
-import select
-import shutil
-import sys
 import tempfile
-import time
 import weakref
-from collections import deque
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
-from multiprocessing.connection import Connection
+from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from sumo_bridge import wire
 from sumo_bridge.generate import SumoFiles, build_scenario, check_network, sumo_version
+from sumo_bridge.runs import Run
 from sumo_bridge.scenario import Scenario
+from sumo_bridge.slots import SPIN_S, Slot, Waiting, stop_all
 from sumo_bridge.types import (
     LEAVE_LIGHT,
     BridgeError,
+    Reply,
     RunConfig,
     RunFailure,
     RunSummary,
@@ -67,10 +58,16 @@ from sumo_bridge.types import (
 )
 
 log = logging.getLogger("sumo_bridge")
-_CTX = mp.get_context("spawn")
-# A worker that has sent its record polls this long for the next phase before it sleeps: waking a
-# sleeping process costs tens of microseconds here (a VM), a large part of a tick's overhead.
-SPIN_S = 2e-4
+
+
+def __getattr__(name: str) -> Any:
+    # RowFeeder lives in sumo_bridge.feeder (which imports this module); the old import path
+    # keeps working until its callers import it from the package.
+    if name == "RowFeeder":
+        from sumo_bridge.feeder import RowFeeder
+
+        return RowFeeder
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def action_phases(scenario: Scenario, actions: np.ndarray, set_mask: np.ndarray | None = None):
@@ -90,117 +87,12 @@ def action_phases(scenario: Scenario, actions: np.ndarray, set_mask: np.ndarray 
     return phases.astype(np.int32)
 
 
-def _worker_entry(down: Connection, up: Connection, spin_s: float) -> None:
-    """Spawned worker's entry: libsumo is imported here, in the worker, never in the driver."""
-    from sumo_bridge.worker import worker_main
-
-    worker_main(down, up, spin_s)
-
-
-@contextlib.contextmanager
-def _without_main_module():
-    """Keep spawn from re-importing the driver's __main__ in the worker (it may import JAX).
-
-    multiprocessing's spawn re-runs the parent's main module (as __mp_main__) in each child when
-    it has a __spec__ or __file__; the worker needs nothing from it, so both are hidden while the
-    child's start-up data is computed.
-    """
-    main = sys.modules.get("__main__")
-    saved = {k: main.__dict__[k] for k in ("__spec__", "__file__") if main and k in main.__dict__}
-    try:
-        if main is not None:
-            main.__dict__.pop("__file__", None)
-            main.__spec__ = None
-        yield
-    finally:
-        if main is not None:
-            main.__dict__.update(saved)
-
-
-class _Slot:
-    """One worker process and its two pipes (OS pipes: a round trip costs less than over a
-    socket pair, several times less while the cores are busy)."""
-
-    def __init__(self, spin_s: float) -> None:
-        down_r, down_w = _CTX.Pipe(duplex=False)  # parent -> worker
-        up_r, up_w = _CTX.Pipe(duplex=False)  # worker -> parent
-        self.proc = _CTX.Process(target=_worker_entry, args=(down_r, up_w, spin_s), daemon=True)
-        with _without_main_module():
-            self.proc.start()
-        down_r.close()
-        up_w.close()  # the worker holds the only write end: its death reads as EOF here
-        self.conn: Connection = up_r  # replies are read (and waited on) here
-        self._down: Connection = down_w
-        self.fd, self.wfd = up_r.fileno(), down_w.fileno()
-        self._poller = select.poll()  # persistent: cheaper per tick than Connection.poll
-        self._poller.register(self.fd, select.POLLIN)
-
-    def send(self, msg: tuple) -> None:
-        if msg[0] == "tick":
-            wire.send_tick(self.wfd, msg[1])
-        else:
-            wire.send_obj(self.wfd, msg)
-
-    def replied(self) -> tuple[str, Any]:
-        """The reply to the outstanding message, or a crash marker if the worker died."""
-        try:
-            return self.recv()
-        except (EOFError, OSError):
-            self.proc.join(1.0)
-            return ("crash", self.proc.exitcode)
-
-    def poll(self, timeout_s: float) -> bool:
-        """True once a message (or EOF: the worker died) can be read, False after timeout."""
-        return bool(self._poller.poll(max(0, int(timeout_s * 1000 + 0.999))))
-
-    def recv(self) -> Any:
-        """The next message; ("rec", packed bytes) for a tick record (see sumo_bridge.wire)."""
-        return wire.decode(*wire.recv_frame(self.fd))
-
-    def stop(self, grace_s: float = 2.0) -> None:
-        if self.proc.is_alive():
-            try:
-                self.send(("close",))
-            except (OSError, ValueError):
-                pass
-            self.proc.join(grace_s)
-        if self.proc.is_alive():
-            self.proc.terminate()
-            self.proc.join(1.0)
-        if self.proc.is_alive():
-            self.proc.kill()
-            self.proc.join(1.0)
-        self._close_pipes()
-
-    def kill(self) -> None:
-        if self.proc.is_alive():
-            self.proc.kill()
-        self.proc.join(2.0)
-        self._close_pipes()
-
-    def _close_pipes(self) -> None:
-        wire.forget(self.fd)
-        self.conn.close()
-        self._down.close()
-
-
-@dataclass
-class _Row:
-    cfg: RunConfig
-    faults: tuple[str, int, int] | None  # (kind, at_tick, attempts it applies to)
-    attempt: int = 1
-    records: list | None = None
-    phases: list | None = None
-    done: bool = False
-    result: RunSummary | RunFailure | None = None
-    first_error: str = ""
-    deadline: float = 0.0  # monotonic time by which the outstanding reply is due
-    wait_s: float = 0.0  # the timeout that deadline came from (for the error message)
-
-    def config(self) -> RunConfig:
-        if self.faults is not None and self.attempt <= self.faults[2]:
-            return replace(self.cfg, fault=(self.faults[0], self.faults[1]))
-        return replace(self.cfg, fault=None)
+def _light(initial_phase: int | str | None, initial_duration: float | None) -> dict[str, Any]:
+    """RunConfig overrides for the initial light ("scenario": the scenario's phase)."""
+    overrides: dict[str, Any] = {"initial_duration": initial_duration}
+    if initial_phase != "scenario":
+        overrides["initial_phase"] = initial_phase
+    return overrides
 
 
 class SumoPool:
@@ -226,7 +118,7 @@ class SumoPool:
         if measure_mode not in ("ordered", "edge"):
             raise ValueError(f"measure_mode: expected 'ordered' or 'edge', got {measure_mode!r}")
         self._cache_dir = cache_dir
-        self._rows: list[_Row | None] = []  # one per batch row; None: padding, never used
+        self._rows: list[Run | None] = []  # one per batch row; None: padding, never used
         self.set_scenario(scenario)
         self.timeout_s = float(timeout_s)
         self.max_ticks = max_ticks
@@ -238,23 +130,20 @@ class SumoPool:
         if spin_s < 0:
             raise ValueError(f"spin_s: expected >= 0, got {spin_s}")
         self.spin_s = float(spin_s)
-        self.relayed = 0  # round trips of the last bare_runs(relay=True) or echo_runs
         self.sumo_version = sumo_version()
         self.errors: list[BridgeError] = []
-        self._slots: list[_Slot | None] = [None] * workers
+        self._slots: list[Slot | None] = [None] * workers
         self._batch: TickBatch | None = None
         # Per-tick bookkeeping, kept up to date instead of rescanned: the rows whose fresh record
-        # waits for a phase, and the workers with an outstanding message (fd -> row), all
-        # registered in one persistent poller.
+        # waits for a phase, and the rows whose worker has an outstanding message.
         self._ready: list[int] = []
-        self._pending: dict[int, int] = {}
-        self._poller = select.poll()
+        self._waiting = Waiting()
         self._closed = False
         # the runs' SUMO output folders go here; a killed worker cannot remove its own
         self.out_root = tempfile.mkdtemp(prefix="sumo_bridge_pool_")
-        self._finalizer = weakref.finalize(self, _stop_all, self._slots, self.out_root)
+        self._finalizer = weakref.finalize(self, stop_all, self._slots, self.out_root)
         for i in range(workers):
-            self._slots[i] = _Slot(self.spin_s)
+            self._slots[i] = Slot(self.spin_s)
 
     # -- context management ----------------------------------------------------------------
 
@@ -268,7 +157,7 @@ class SumoPool:
         """Shut every worker down (graceful close, then terminate/kill) and remove the runs'
         output folders; idempotent."""
         self._closed = True
-        _stop_all(self._slots, self.out_root)
+        stop_all(self._slots, self.out_root)
 
     def set_scenario(self, scenario: Scenario) -> None:
         """Run `scenario` from the next start/launch on (the workers are not scenario-bound; no
@@ -299,6 +188,12 @@ class SumoPool:
 
     def worker_pids(self) -> list[int | None]:
         return [s.proc.pid if s is not None else None for s in self._slots]
+
+    def idle_slots(self, what: str) -> list[Slot]:
+        """The worker slots, for `what` runs that drive them directly (sumo_bridge.floors)."""
+        if self._rows and not self.all_done:
+            raise RuntimeError(f"{what} runs while runs are still live")
+        return [s for s in self._slots if s is not None]
 
     # -- runs --------------------------------------------------------------------------------
 
@@ -355,9 +250,7 @@ class SumoPool:
             )
         if len(set(int(s) for s in seeds)) != len(seeds):
             raise ValueError(f"seeds: duplicates in {list(seeds)}")
-        overrides: dict[str, Any] = {"initial_duration": initial_duration}
-        if initial_phase != "scenario":
-            overrides["initial_phase"] = initial_phase
+        overrides = _light(initial_phase, initial_duration)
         faults = faults or {}
         self._rows = [None] * b
         self._ready = []
@@ -393,14 +286,12 @@ class SumoPool:
         live = {r.cfg.seed for r in self._rows if r is not None and not r.done}
         if int(seed) in live:
             raise ValueError(f"seed: {seed} is already running in another row")
-        overrides: dict[str, Any] = {"initial_duration": initial_duration}
-        if initial_phase != "scenario":
-            overrides["initial_phase"] = initial_phase
+        overrides = _light(initial_phase, initial_duration)
         self._launch(row, self.run_config(seed, **overrides), None)
 
     def result(self, row: int) -> RunSummary | RunFailure:
         """The summary (or failure) of the run that last ended in batch row `row`."""
-        r = self._rows[row] if self._rows and 0 <= row < len(self._rows) else None
+        r = self._row(row)
         if r is None or not r.done or r.result is None:
             raise RuntimeError(f"result(): row {row} has no finished run")
         return r.result
@@ -409,7 +300,7 @@ class SumoPool:
         """The ticks delivered by the run in batch row `row` (so far, if it is running), decoded
         in one call: TickBatch fields with a leading T (`valid` all true, `done` all false) and
         "phase_set" (T,), the code sent after each tick (-1 also where none was sent yet)."""
-        r = self._rows[row] if self._rows and 0 <= row < len(self._rows) else None
+        r = self._row(row)
         if r is None or self._batch is None:
             raise RuntimeError(f"ticks(): row {row} holds no run")
         rec = wire.unpack_records(r.records)
@@ -420,9 +311,12 @@ class SumoPool:
         sent[: min(n, len(r.phases))] = r.phases[:n]
         return {**{f: out[f] for f in TickBatch._fields}, "phase_set": sent}
 
+    def _row(self, row: int) -> Run | None:
+        return self._rows[row] if self._rows and 0 <= row < len(self._rows) else None
+
     def _launch(self, i: int, cfg: RunConfig, faults: tuple[str, int, int] | None) -> None:
         assert self._batch is not None
-        self._rows[i] = _Row(cfg, faults, records=[], phases=[])
+        self._rows[i] = Run(cfg, faults)
         self._batch.done[i] = False
         self._send(i, ("start", self._rows[i].config()))
 
@@ -450,85 +344,12 @@ class SumoPool:
                     f"phases[{i}]: expected -1 or a phase index below {top}, got {codes[i]}"
                 )
         self._ready = []
+        rows, slots, send, wait_s = self._rows, self._slots, self._waiting.send, self.timeout_s
         for i in ready:
-            self._rows[i].phases.append(codes[i])  # type: ignore[union-attr]
-            self._send(i, ("tick", codes[i]))
-        running = len(self._pending)  # every running row now has an outstanding message
+            rows[i].phases.append(codes[i])  # type: ignore[union-attr]
+            send(i, slots[i], ("tick", codes[i]), wait_s)  # type: ignore[arg-type]
+        running = len(self._waiting)  # every running row now has an outstanding message
         return self._collect(running if min_ready is None else min(min_ready, running))
-
-    def bare_runs(
-        self, seeds: Sequence[int], trip_outputs: bool | None = None, relay: bool = False
-    ) -> list[tuple[int, float]]:
-        """Baseline: each seed stepped to the end with the static program and no measurement,
-        handed to whichever worker is free; returns (steps, end time) per seed. Unsupervised.
-        `trip_outputs` (default: the pool's) keeps SUMO's tripinfo/emission/statistics outputs.
-        `relay` (the relay floor): at each decision tick the worker sends a tick frame and waits
-        for the one this loop sends straight back, the bridge's round trip with nothing else;
-        `relayed` then counts those round trips."""
-        outputs = self.trip_outputs if trip_outputs is None else trip_outputs
-
-        def message(seed: int) -> tuple:
-            cfg = self.run_config(seed, measure=False, initial_phase=None, trip_outputs=outputs)
-            return ("bare", cfg, relay)
-
-        return self._free_runs("bare", seeds, message, wire.TICK, "bare")
-
-    def echo_runs(self, seeds: Sequence[int]) -> list[RunSummary]:
-        """The echo floor: each seed run on the bridge's own worker path (start, the full
-        per-tick measurement and record, the trip-level summary) with SUMO's program left
-        running, but this loop answers each record with -1 at once, unread: no batch, no policy,
-        no supervision. Returns each run's summary; `relayed` counts the records answered."""
-
-        def message(seed: int) -> tuple:
-            return ("start", self.run_config(seed, initial_phase=None))
-
-        return self._free_runs("echo", seeds, message, wire.RECORD, "done")
-
-    def _free_runs(
-        self,
-        what: str,
-        seeds: Sequence[int],
-        message: Callable[[int], tuple],
-        answer: int,
-        last: str,
-    ) -> list:
-        """Each seed's run (`message(seed)` starts it) handed to whichever worker is free; every
-        frame of kind `answer` is answered at once with a LEAVE_LIGHT tick (counted in
-        `relayed`) until the run's `last` reply, whose payload is the seed's result."""
-        if self._rows and not self.all_done:
-            raise RuntimeError(f"{what} runs while runs are still live")
-        todo = list(enumerate(seeds))
-        out: dict[int, Any] = {}
-        busy: dict[int, tuple[_Slot, int]] = {}  # fd -> (slot, index of its seed)
-        idle = [s for s in self._slots if s is not None]
-        poller = select.poll()
-        self.relayed = 0
-        wait_s = self.timeout_s * 100  # a whole run, not one tick
-        while todo or busy:
-            while todo and idle:
-                slot = idle.pop()
-                k, seed = todo.pop(0)
-                slot.send(message(seed))
-                busy[slot.fd] = (slot, k)
-                poller.register(slot.fd, select.POLLIN)
-            events = poller.poll(int(wait_s * 1000))
-            if not events:
-                raise BridgeError(f"{what} runs: no worker answered within {wait_s} s")
-            for fd, _ in events:
-                slot, k = busy[fd]
-                frame = wire.recv_frame(fd)
-                if frame[0] == answer:
-                    slot.send(("tick", LEAVE_LIGHT))
-                    self.relayed += 1
-                    continue
-                kind, payload = wire.decode(*frame)
-                if kind != last:
-                    raise BridgeError(f"{what} run of seed {seeds[k]} failed: {payload}")
-                poller.unregister(fd)
-                del busy[fd]
-                out[k] = payload
-                idle.append(slot)
-        return [out[k] for k in range(len(seeds))]
 
     @property
     def all_done(self) -> bool:
@@ -544,129 +365,42 @@ class SumoPool:
     # -- internals ---------------------------------------------------------------------------
 
     def _send(self, i: int, msg: tuple, timeout_s: float | None = None) -> None:
-        slot, row = self._slots[i], self._rows[i]
-        assert slot is not None and row is not None
-        row.wait_s = self.timeout_s if timeout_s is None else timeout_s
-        row.deadline = time.monotonic() + row.wait_s
-        if slot.fd not in self._pending:
-            self._pending[slot.fd] = i
-            self._poller.register(slot.fd, select.POLLIN)
-        try:
-            slot.send(msg)
-        except (OSError, ValueError):
-            pass  # a dead worker is detected (and handled) while collecting
-
-    def _forget(self, slot: _Slot) -> None:
-        """Stop waiting for `slot` (its reply was read, or it is being replaced)."""
-        if self._pending.pop(slot.fd, None) is not None:
-            self._poller.unregister(slot.fd)
+        slot = self._slots[i]
+        assert slot is not None
+        self._waiting.send(i, slot, msg, self.timeout_s if timeout_s is None else timeout_s)
 
     def _collect(self, need: int) -> TickBatch:
         """Replies of at least `need` outstanding rows, applied; the batch as a copy."""
         batch = self._batch
         assert batch is not None
         batch.valid[:] = False
-        replies = self._gather(need)
-        for i, (kind, payload) in replies:
+        for i, (kind, payload) in self._waiting.gather(need):
             while kind in ("crash", "hang", "error"):
                 kind, payload = self._recover(i, kind, payload)
             self._apply(i, kind, payload)
         return TickBatch(*(a.copy() for a in batch))
 
-    def _gather(self, need: int) -> list[tuple[int, tuple[str, Any]]]:
-        """(row, reply) of at least `need` outstanding rows, plus any others that came with
-        them, in row order.
-
-        A dead worker's pipe reads as EOF (a crash marker); a row silent past its deadline (set
-        when its message was sent) gets a hang marker.
-        """
-        out: list[tuple[int, tuple[str, Any]]] = []
-        pending, rows, slots = self._pending, self._rows, self._slots
-        while pending and len(out) < need:
-            due = min([rows[i].deadline for i in pending.values()])  # type: ignore[union-attr]
-            events = self._poller.poll(max(0, int((due - time.monotonic()) * 1000 + 0.999)))
-            if not events:
-                now = time.monotonic()
-                for i in list(pending.values()):
-                    row, slot = rows[i], slots[i]
-                    assert row is not None and slot is not None
-                    if row.deadline <= now:
-                        self._forget(slot)
-                        out.append((i, ("hang", row.wait_s)))
-                continue
-            for fd, _ in events:
-                i = pending[fd]
-                slot = slots[i]
-                assert slot is not None
-                self._forget(slot)
-                out.append((i, slot.replied()))
-        if len(out) > 1:
-            out.sort(key=lambda reply: reply[0])
-        return out
-
-    def _await(self, i: int) -> tuple[str, Any]:
-        """Row i's reply alone (the others' wait in their pipes), or a hang marker at its
-        deadline."""
-        slot, row = self._slots[i], self._rows[i]
-        assert slot is not None and row is not None
-        while not slot.poll(row.deadline - time.monotonic()):
-            if time.monotonic() >= row.deadline:
-                self._forget(slot)
-                return ("hang", row.wait_s)
-        self._forget(slot)
-        return slot.replied()
-
-    def _describe(self, i: int, kind: str, payload: Any) -> BridgeError:
-        row = self._rows[i]
-        assert row is not None
-        n = len(row.records)
-        if kind == "crash":
-            what = f"worker process died (exit code {payload})"
-        elif kind == "hang":
-            what = f"worker did not answer within {float(payload):.1f} s (hung)"
-        else:
-            what = f"worker raised:\n{payload}"
-        message = (
-            f"scenario {row.cfg.scenario!r} seed {row.cfg.seed} (attempt {row.attempt}, after "
-            f"{n} ticks): {what}"
-        )
-        return BridgeError(message, scenario=row.cfg.scenario, seed=row.cfg.seed, detail=kind)
-
     def _replace_worker(self, i: int) -> None:
         slot = self._slots[i]
         if slot is not None:
-            self._forget(slot)  # its fd number is about to be reused
+            self._waiting.forget(slot)  # its fd number is about to be reused
             slot.kill()
-        self._slots[i] = _Slot(self.spin_s)
+        self._slots[i] = Slot(self.spin_s)
 
-    def _recover(self, i: int, kind: str, payload: Any) -> tuple[str, Any]:
+    def _recover(self, i: int, kind: str, payload: Any) -> Reply:
         """Record the error, replace the worker, and replay the run once; else record failure."""
         row = self._rows[i]
         assert row is not None
-        err = self._describe(i, kind, payload)
+        err = row.error(kind, payload)
         self.errors.append(err)
         log.error("%s", err)
         self._replace_worker(i)
         if row.attempt >= 2:
             return ("failed", err)
         row.first_error = str(err)
-        row.attempt += 1
         n = len(row.phases) + 1
-        self._send(i, ("replay", row.config(), list(row.phases)), self.timeout_s * (2 + n / 20))
-        reply = self._await(i)
-        kind2, payload2 = reply
-        if kind2 != "recs":
-            return reply
-        recs, summary = payload2
-        if recs[:-1] != row.records:
-            bad = next(k for k, (a, b) in enumerate(zip(recs, row.records, strict=False)) if a != b)
-            return (
-                "error",
-                f"replay diverged from the delivered records at tick {bad + 1} "
-                f"(non-deterministic simulation?)",
-            )
-        last = recs[-1]
-        return ("rec", last) if last is not None else ("done", summary)
+        self._send(i, row.replay(), self.timeout_s * (2 + n / 20))
+        return row.replayed(self._waiting.reply_of(self._slots[i]))  # type: ignore[arg-type]
 
     def _apply(self, i: int, kind: str, payload: Any) -> None:
         row, batch = self._rows[i], self._batch
@@ -677,129 +411,10 @@ class SumoPool:
             batch.valid[i] = True
             self._ready.append(i)
         elif kind == "done":
-            summary: RunSummary = payload
-            if row.attempt > 1:
-                summary = replace(summary, retried=True)
-            row.result, row.done = summary, True
+            row.end(payload)
             batch.done[i] = True
         elif kind == "failed":
-            row.result = RunFailure(
-                scenario=row.cfg.scenario,
-                seed=row.cfg.seed,
-                sumo_version=self.sumo_version,
-                error=str(payload),
-                first_error=row.first_error,
-                n_ticks=len(row.records),
-            )
-            row.done = True
+            row.fail(str(payload), self.sumo_version)
             batch.done[i] = True
         else:
             raise BridgeError(f"unexpected worker reply {kind!r}", scenario=row.cfg.scenario)
-
-
-def _stop_all(slots: list[_Slot | None], out_root: str) -> None:
-    for i, slot in enumerate(slots):
-        if slot is not None:
-            slot.stop()
-            slots[i] = None
-    shutil.rmtree(out_root, ignore_errors=True)
-
-
-# ----------------------------------------------------------------------------------------------
-# Convenience: many seeds, any batch size
-
-
-@dataclass(frozen=True)
-class RunResult:
-    """One run: its summary (or failure) and its per-tick trace (T rows, only valid ticks)."""
-
-    seed: int
-    summary: RunSummary | RunFailure
-    trace: dict[str, np.ndarray]  # TickBatch fields with leading T, plus "phase_set" (T,)
-
-
-Policy = Callable[[TickBatch], np.ndarray]
-Ended = tuple[int, int, "RunSummary | RunFailure", "dict[str, np.ndarray] | None"]
-
-
-class RowFeeder:
-    """Which seed each batch row of a streamed pool runs, and the seeds still to start.
-
-    `first` goes to `pool.start(first, batch_size=pool.workers, ...)`; after each batch,
-    `turn_over(batch)` collects the runs that ended and launches the next seed in each freed row.
-    `with_ticks`: each ended run also brings its delivered ticks (`SumoPool.ticks`).
-    """
-
-    def __init__(
-        self, pool: SumoPool, seeds: Sequence[int], *, with_ticks: bool = False, **light: Any
-    ):
-        if len(set(int(s) for s in seeds)) != len(seeds):
-            raise ValueError(f"seeds: duplicates in {list(seeds)}")
-        self.pool, self.light, self.with_ticks = pool, light, with_ticks
-        self.queue = deque(int(s) for s in seeds)
-        self.owner: list[int | None] = [
-            self.queue.popleft() if self.queue else None for _ in range(pool.workers)
-        ]
-        self.first = [s for s in self.owner if s is not None]
-
-    @property
-    def finished(self) -> bool:
-        return all(s is None for s in self.owner)
-
-    def turn_over(self, batch: TickBatch) -> tuple[list[Ended], list[int]]:
-        """(row, seed, result, ticks or None) of each run that has ended in `batch`, and the rows
-        where the next seed was launched (their new seeds are in `owner`)."""
-        ended: list[Ended] = []
-        launched: list[int] = []
-        done = batch.done.tolist()
-        for r, seed in enumerate(self.owner):
-            if seed is None or not done[r]:
-                continue
-            ticks = self.pool.ticks(r) if self.with_ticks else None
-            ended.append((r, seed, self.pool.result(r), ticks))
-            self.owner[r] = None
-            if self.queue:
-                self.owner[r] = self.queue.popleft()
-                self.pool.launch(r, self.owner[r], **self.light)
-                launched.append(r)
-        return ended, launched
-
-
-def run_batch(
-    scenario: Scenario,
-    seeds: Sequence[int],
-    policy: Policy,
-    *,
-    workers: int = 2,
-    timeout_s: float = 60.0,
-    pool: SumoPool | None = None,
-    min_ready: int | None = None,
-    faults: dict[int, tuple[str, int, int]] | None = None,
-    **light: Any,
-) -> list[RunResult]:
-    """Run every seed to the end in `pool.workers` rows; a row whose run ends starts the next seed.
-
-    `policy(batch) -> (W,) phase codes` (SUMO phase index, -1 = leave the light) is called once per
-    batch; only the valid rows' entries are used. `min_ready` as in `SumoPool.tick` (None:
-    lockstep). `light`: `initial_phase` / `initial_duration` as in `start`; `faults` (test hook)
-    applies to the first W seeds. Results come in the order of `seeds`.
-    """
-    own = pool is None
-    pool = pool or SumoPool(scenario, workers=workers, timeout_s=timeout_s)
-    try:
-        w = pool.workers
-        feeder = RowFeeder(pool, seeds, with_ticks=True, **light)
-        results: dict[int, RunResult] = {}
-        batch = pool.start(feeder.first, batch_size=w, faults=faults, **light)
-        while True:
-            for _, seed, summary, ticks in feeder.turn_over(batch)[0]:
-                assert ticks is not None
-                results[seed] = RunResult(seed, summary, ticks)
-            if feeder.finished:
-                break
-            phases = np.asarray(policy(batch), dtype=np.int32)
-            batch = pool.tick(phases, min_ready=min_ready)
-    finally:
-        if own:
-            pool.close()
-    return [results[int(s)] for s in seeds]

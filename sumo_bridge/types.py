@@ -14,6 +14,7 @@ from sumo_bridge.scenario import Disturbances
 
 NUM_DIRECTIONS = 2
 LEAVE_LIGHT = -1  # phase code for "leave the light alone" in SumoPool.tick
+Reply = tuple[str, Any]  # a worker's reply: (kind, payload); see sumo_bridge.worker
 
 
 class TickRecord(NamedTuple):

@@ -4,6 +4,8 @@ A frame is a 5-byte header (kind, payload length) and a payload. The two message
 decision tick have fixed binary layouts (a phase code; a TickRecord), everything else (start,
 replay, summaries, errors) is pickled. One syscall per frame on the hot path keeps the lockstep
 round trip short. Reads loop until the frame is complete; EOF (the peer died) raises EOFError.
+Raw file descriptors rather than multiprocessing's Connection: Connection.recv pickles every
+message and reads its length and its body in two syscalls, and the ticks were measured faster so.
 """
 
 from __future__ import annotations

@@ -5,7 +5,6 @@ exits, one that hangs, one killed with SIGKILL from the test, Ctrl-C and SIGKILL
 process; afterwards no worker process may remain.
 """
 
-import multiprocessing
 import os
 import shutil
 import signal
@@ -23,36 +22,13 @@ from sumo_bridge import (
     RunSummary,
     SumoPool,
     TickBatch,
-    action_phases,
     load_scenario,
     run_batch,
 )
+from tests.sumo_bridge.conftest import alternate as _alternate
 
 REPO = Path(__file__).resolve().parents[2]
-_PAPER = load_scenario("paper")
-
-
-@pytest.fixture(scope="module")
-def paper():
-    return load_scenario("paper")
-
-
-def _children() -> set[int]:
-    """Live child processes of this process, except multiprocessing's resource tracker."""
-    me, out = os.getpid(), set()
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / "stat").read_text()
-            cmdline = (entry / "cmdline").read_bytes()
-        except OSError:
-            continue
-        fields = stat.rsplit(")", 1)[1].split()
-        state, ppid = fields[0], int(fields[1])
-        if ppid == me and state != "Z" and b"resource_tracker" not in cmdline:
-            out.add(int(entry.name))
-    return out
+pytestmark = pytest.mark.usefixtures("no_orphans")
 
 
 def _alive(pid: int) -> bool:
@@ -61,30 +37,6 @@ def _alive(pid: int) -> bool:
     except OSError:
         return False
     return state != "Z"
-
-
-@pytest.fixture(autouse=True)
-def no_orphans():
-    before = _children()
-    yield
-    assert multiprocessing.active_children() == [] or all(
-        not p.is_alive() for p in multiprocessing.active_children()
-    )
-    assert _children() - before == set()
-
-
-def _alternate(batch: TickBatch):
-    """Switch every 3rd tick: deterministic, exercises setPhase."""
-    return action_phases(_PAPER, (batch.tick // 3) % 2)
-
-
-def _leave_light(batch: TickBatch):
-    """-1 for every row: SUMO's own program runs, as in the bare runs."""
-    return np.full(len(batch.done), -1)
-
-
-def _trace_of(results, seed):
-    return next(r for r in results if r.seed == seed).trace
 
 
 def test_pool__shapes_dtypes_and_truncation(paper):
@@ -148,75 +100,6 @@ def test_launch__refuses_a_running_row_and_streams_the_new_run(paper):
             batch = pool.tick(np.array([-1, -1], np.int32), min_ready=1)
         assert pool.result(0).n_ticks == 4 and pool.result(1).n_ticks == 4
         assert [s.seed for s in pool.summaries()] == [1, 2]
-
-
-def test_run_batch__more_seeds_than_workers_and_deterministic(paper):
-    with SumoPool(paper, workers=2, max_ticks=30) as pool:
-        first = run_batch(paper, [3, 4, 5], _alternate, pool=pool)
-        pids = set(pool.worker_pids())
-        # fresh processes, other rows, streaming: rows answer out of step, seed 3 refills a row
-        with SumoPool(paper, workers=2, max_ticks=30) as other:
-            again = run_batch(paper, [4, 5, 3], _alternate, pool=other, min_ready=1)
-            assert pids.isdisjoint(other.worker_pids())
-    assert [r.seed for r in first] == [3, 4, 5]
-    for r in first:
-        assert len(r.trace["time"]) == r.summary.n_ticks == 30
-        assert len(r.trace["phase_set"]) == 30
-        other = _trace_of(again, r.seed)
-        for key, value in r.trace.items():
-            np.testing.assert_array_equal(value, other[key], err_msg=key)
-    # the phases set at tick k are shown at tick k + 1
-    t = first[0].trace
-    np.testing.assert_array_equal(t["phase_shown"][1:], t["phase_set"][:-1])
-    # different seeds give different traffic
-    assert not np.array_equal(first[0].trace["idle"], first[1].trace["idle"])
-
-
-def test_bare_runs__relay_floor_is_the_same_traffic_with_a_round_trip_per_tick(paper):
-    with SumoPool(paper, workers=2) as pool:
-        bare = pool.bare_runs([1, 2])
-        assert pool.relayed == 0
-        relayed = pool.bare_runs([1, 2], relay=True)
-        trips = pool.relayed
-        leave = run_batch(  # SUMO's own program, as in the bare runs
-            paper, [1, 2], _leave_light, pool=pool, initial_phase=None
-        )
-        ticks = [r.summary.n_ticks for r in leave]
-    assert relayed == bare  # (steps, end time): the light untouched, the same runs
-    assert min(ticks) > 300  # whole runs (the static program takes about 367 ticks)
-    assert trips == sum(steps // 10 for steps, _ in bare) == sum(ticks)  # one per decision
-
-
-def test_echo_runs__the_bridge_runs_with_each_record_answered_unread(paper):
-    with SumoPool(paper, workers=2, max_ticks=40) as pool:
-        echoed = pool.echo_runs([4, 5, 6])  # three seeds on two workers
-        records = pool.relayed
-        bridged = run_batch(paper, [4, 5, 6], _leave_light, pool=pool, initial_phase=None)
-    # the same runs, summaries and all (trip-level truth of the truncated runs)
-    assert echoed == [r.summary for r in bridged]
-    assert all(s.n_ticks == 40 and s.truncated for s in echoed)
-    assert records == 3 * 40  # one answer per record: the first tick's and every later one
-
-
-def test_run_batch__trace_is_the_ticks_the_policy_saw(paper):
-    # the trace is decoded from the packed records in one call; it must equal, field by field
-    # and dtype by dtype, the rows of the batches the policy was given
-    seen: list[dict] = []
-
-    def policy(batch):
-        for r in np.flatnonzero(batch.valid):
-            seen.append({f: np.copy(getattr(batch, f)[r]) for f in batch._fields})
-        return _alternate(batch)
-
-    with SumoPool(paper, workers=1, max_ticks=15) as pool:
-        trace = run_batch(paper, [3], policy, pool=pool)[0].trace
-    assert len(seen) == len(trace["time"]) == 15
-    for f in seen[0]:
-        want = np.stack([row[f] for row in seen])
-        assert trace[f].dtype == want.dtype, f
-        np.testing.assert_array_equal(trace[f], want, err_msg=f)
-    want = action_phases(_PAPER, (trace["tick"] // 3) % 2)
-    np.testing.assert_array_equal(trace["phase_set"], want)
 
 
 def test_pool__raise_is_named_and_retried_transparently(paper):
