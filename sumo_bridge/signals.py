@@ -30,7 +30,7 @@ class NetLight:
 
     tls_id: str
     phases: tuple[tuple[str, float], ...]  # (state, duration s) in program order
-    links: tuple[tuple[str, str], ...]  # (in lane, out lane) per link index
+    links: tuple[tuple[int, str, str], ...]  # (link index, in lane, out lane) per connection
 
 
 @dataclass(frozen=True)
@@ -55,7 +55,7 @@ class LightPlan:
 
 
 def read_net_lights(net_file: str | Path) -> dict[str, NetLight]:
-    """Every tlLogic of a net file (its first program) with its controlled links."""
+    """Every tlLogic of a net file (its first program) with its controlled connections."""
     root = ET.parse(net_file).getroot()
     phases: dict[str, tuple[tuple[str, float], ...]] = {}
     for tl in root.iter("tlLogic"):
@@ -63,20 +63,13 @@ def read_net_lights(net_file: str | Path) -> dict[str, NetLight]:
             phases[tl.get("id")] = tuple(
                 (p.get("state"), float(p.get("duration"))) for p in tl.iter("phase")
             )
-    links: dict[str, dict[int, tuple[str, str]]] = {t: {} for t in phases}
+    links: dict[str, list[tuple[int, str, str]]] = {t: [] for t in phases}
     for c in root.iter("connection"):
-        tl = c.get("tl")
-        if tl is None or tl not in links:
-            continue
-        in_lane = f"{c.get('from')}_{c.get('fromLane')}"
-        out_lane = f"{c.get('to')}_{c.get('toLane')}"
-        links[tl][int(c.get("linkIndex"))] = (in_lane, out_lane)
-    out = {}
-    for tls_id, program in phases.items():
-        n = len(program[0][0]) if program else 0
-        by_index = links[tls_id]
-        out[tls_id] = NetLight(tls_id, program, tuple(by_index.get(i, ("", "")) for i in range(n)))
-    return out
+        if c.get("tl") in links:
+            in_lane = f"{c.get('from')}_{c.get('fromLane')}"
+            out_lane = f"{c.get('to')}_{c.get('toLane')}"
+            links[c.get("tl")].append((int(c.get("linkIndex")), in_lane, out_lane))
+    return {t: NetLight(t, phases[t], tuple(sorted(links[t]))) for t in phases}
 
 
 def resco_greens(phases: tuple[tuple[str, float], ...], begin: float) -> list[str]:
@@ -122,13 +115,13 @@ def net_plan(light: NetLight, begin: float) -> LightPlan:
     if not greens:
         raise SignalError(f"light {light.tls_id!r}: its program shows no green phase")
     yellows, yellow_states = yellow_table(greens)
-    lanes = tuple(dict.fromkeys(i for i, _ in light.links if i))
-    out_lanes = tuple(dict.fromkeys(o for _, o in light.links if o))
+    lanes = tuple(dict.fromkeys(i for _, i, _ in light.links))
+    out_lanes = tuple(dict.fromkeys(o for _, _, o in light.links))
     inbound = np.zeros((len(greens), len(lanes)), np.int64)
     outbound = np.zeros((len(greens), len(out_lanes)), np.int64)
     for p, state in enumerate(greens):
-        for (i, o), s in zip(light.links, state, strict=False):
-            if s in "Gg" and i:
+        for index, i, o in light.links:
+            if state[index] in "Gg":
                 inbound[p, lanes.index(i)] += 1
                 outbound[p, out_lanes.index(o)] += 1
     return LightPlan(

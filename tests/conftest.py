@@ -13,15 +13,28 @@ import pytest
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
-REFERENCE_DIR = (Path(__file__).resolve().parents[1].parent / "shared" / "reference").resolve()
+SHARED_DIR = (Path(__file__).resolve().parents[1].parent / "shared").resolve()
+REFERENCE_DIR = SHARED_DIR / "reference"
+RESCO_DIR = SHARED_DIR / "resco"
+
+
+def _shared(path: Path) -> Path:
+    """A folder of `../shared`: fails (not skips) under CI when the data is missing."""
+    if not path.is_dir():
+        message = f"shared data not found at {path}"
+        if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+            pytest.fail(message + " (CI=true: the shared data is required)")
+        pytest.skip(message)
+    return path
 
 
 @pytest.fixture(scope="session")
 def reference_dir() -> Path:
-    """`../shared/reference`: fails (not skips) under CI when the data is missing."""
-    if not REFERENCE_DIR.is_dir():
-        message = f"reference data not found at {REFERENCE_DIR}"
-        if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
-            pytest.fail(message + " (CI=true: reference data is required)")
-        pytest.skip(message)
-    return REFERENCE_DIR
+    """`../shared/reference`: the published implementation's data."""
+    return _shared(REFERENCE_DIR)
+
+
+@pytest.fixture(scope="session")
+def resco_dir() -> Path:
+    """`../shared/resco`: RESCO's maps and signal table."""
+    return _shared(RESCO_DIR)
