@@ -1,0 +1,1 @@
+"""Measurement helpers that the benchmark entry points share."""
