@@ -13,8 +13,9 @@ constructor documents: `aifjax.traffic.rule_based.RuleBasedParams` for the rule-
 the `aifjax.traffic.model.TrafficModel` pytree for both AIF controllers.
 
 ``light_policy`` tells the bridge whether to re-assert the decided phase at every tick
-("every_tick") or to touch the light only when the decision changes ("on_switch", the published
-rule-based behaviour of SPEC 5). ``initial_action`` is the light the driver shows at t = 0 (EW green
+("every_tick"), to touch the light only when the decision changes ("on_switch", the published
+rule-based behaviour of SPEC 5), or to leave the network's own programs running ("program", the
+fixed-time baseline). ``initial_action`` is the light the driver shows at t = 0 (EW green
 for every published controller, SPEC 5 and 6.2).
 
 Constructors are resolved lazily from "module:function" strings so that importing this module does
@@ -56,10 +57,10 @@ class Controller:
     sensor: str = "paper"  # the sensor channel it reads: SPEC 3's noisy counts
 
     def __post_init__(self) -> None:
-        if self.light_policy not in ("every_tick", "on_switch"):
+        if self.light_policy not in ("every_tick", "on_switch", "program"):
             raise ValueError(
-                f"Controller {self.name!r}: light_policy must be 'every_tick' or 'on_switch', "
-                f"got {self.light_policy!r}"
+                f"Controller {self.name!r}: light_policy must be 'every_tick', 'on_switch' or "
+                f"'program', got {self.light_policy!r}"
             )
         if not callable(self.init) or not callable(self.step):
             raise TypeError(f"Controller {self.name!r}: init and step must be callables")
