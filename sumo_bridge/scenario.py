@@ -5,6 +5,11 @@ A scenario names a network (generated from nodes/edges/connections, or a user's 
 of each direction (order NS, EW), vehicle types and demand streams (generated networks only), the
 simulation options and the disturbance toggles (SPEC 3). Relative paths resolve against the
 repository root (the folder that holds `configs/`).
+
+A file is validated in two steps: its TOML schema (msgspec Structs: types, ranges, required and
+unknown keys), then what a type cannot say (references between tables, files on disk); either
+error reads "file: field: what". The module is long (~500 lines) because the scenario's types,
+its schema and those checks are one file format and change together.
 """
 
 from __future__ import annotations
@@ -13,10 +18,14 @@ import dataclasses
 import hashlib
 import json
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
+
+import msgspec
+from msgspec import UNSET, UnsetType
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SCENARIO_DIR = REPO_ROOT / "configs" / "scenarios"
@@ -184,32 +193,152 @@ class Scenario:
 
 
 # ----------------------------------------------------------------------------------------------
-# Parsing helpers: every error names the file and the field.
+# The TOML schema: msgspec Structs (types, required keys, ranges, no unknown keys); a
+# ValidationError names the field as `$.path`. What a type cannot say (references between tables,
+# files on disk) is checked after conversion, with the same "source: field: message" errors.
+
+NonNegative = Annotated[int, msgspec.Meta(ge=0)]
+PositiveFloat = Annotated[float, msgspec.Meta(gt=0)]
 
 
-class _Ctx:
-    def __init__(self, source: str):
-        self.source = source
+class _Toml(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    pass
 
-    def fail(self, where: str, message: str) -> ScenarioError:
-        return ScenarioError(f"{self.source}: {where}: {message}")
 
-    def get(self, table: dict, key: str, where: str, kind: type | tuple, default: Any = ...) -> Any:
-        if key not in table:
-            if default is ...:
-                raise self.fail(f"{where}.{key}" if where else key, "missing")
-            return default
-        value = table[key]
-        kinds = kind if isinstance(kind, tuple) else (kind,)
-        if float in kinds and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        if (bool not in kinds and isinstance(value, bool)) or not isinstance(value, kinds):
-            names = "/".join(k.__name__ for k in kinds)
-            raise self.fail(
-                f"{where}.{key}" if where else key,
-                f"expected {names}, got {type(value).__name__} {value!r}",
-            )
-        return value
+class _Node(_Toml):
+    id: str
+    x: float
+    y: float
+    type: str = "priority"
+
+
+class _Edge(_Toml):
+    id: str
+    from_: str = msgspec.field(name="from")
+    to: str
+    lanes: Annotated[int, msgspec.Meta(ge=1)]
+    speed: PositiveFloat
+
+
+class _Connection(_Toml):
+    from_: str = msgspec.field(name="from")
+    to: str
+    from_lane: int
+    to_lane: int
+    dir: str = ""
+
+
+class _Generated(_Toml, tag="generated", tag_field="kind"):
+    nodes: tuple[_Node, ...]
+    edges: tuple[_Edge, ...]
+    connections: tuple[_Connection, ...] = ()
+    netconvert_options: tuple[str, ...] = ()
+
+
+class _Files(_Toml, tag="files", tag_field="kind"):
+    net_file: str
+    route_files: Annotated[tuple[str, ...], msgspec.Meta(min_length=1)]
+
+
+class _Phase(_Toml):
+    state: str
+    duration: float
+
+
+class _Signal(_Toml):
+    tls_id: str
+    action_phases: tuple[NonNegative, NonNegative]
+    program: tuple[_Phase, ...] = ()
+    initial_phase: int | None = None
+
+
+class _Directions(_Toml):
+    NS: tuple[str, ...]
+    EW: tuple[str, ...]
+
+
+class _Simulation(_Toml):
+    begin: float = 0.0
+    end: float = 3600.0
+    time_to_teleport: float = -1.0
+    decision_interval: Annotated[int, msgspec.Meta(ge=1)] = 10
+    sumo_options: tuple[str, ...] = ()
+
+
+class _Disturbances(_Toml):
+    """Only the keys given override the base set (UNSET: not given)."""
+
+    weather: bool | UnsetType = UNSET
+    accident: bool | UnsetType = UNSET
+    occlusion: bool | UnsetType = UNSET
+    weather_start: float | UnsetType = UNSET
+    weather_end: float | UnsetType = UNSET
+    accident_arm_time: float | UnsetType = UNSET
+    accident_edge: str | UnsetType = UNSET
+    accident_window_m: PositiveFloat | UnsetType = UNSET
+    accident_duration_s: PositiveFloat | UnsetType = UNSET
+
+
+class _VType(_Toml):
+    id: str
+    attrs: dict[str, Any] = msgspec.field(default_factory=dict)
+
+
+class _Route(_Toml):
+    id: str
+    edges: tuple[str, ...]
+
+
+class _Stream(_Toml):
+    route: str
+    vtype: str
+    count: NonNegative
+    depart_lane: int
+    base_headway: PositiveFloat | None = None
+
+
+class _Demand(_Toml):
+    end: float
+    knots: Annotated[tuple[tuple[float, float], ...], msgspec.Meta(min_length=1)]  # (t, m)
+    routes: tuple[_Route, ...]
+    streams: tuple[_Stream, ...]
+    depart_decimals: int = 2
+    seed: int = 0
+
+
+class _Scenario(_Toml):
+    name: str
+    network: _Generated | _Files
+    signal: _Signal
+    directions: _Directions
+    simulation: _Simulation = _Simulation()
+    disturbances: _Disturbances = _Disturbances()
+    vtypes: tuple[_VType, ...] = ()
+    demand: _Demand | None = None
+
+
+class _Head(msgspec.Struct, frozen=True):
+    """The name and network alone (other keys allowed): checked before the rest of the table, so
+    that a user's missing files are named first, whatever else their table lacks."""
+
+    name: str
+    network: _Generated | _Files
+
+
+_AT = re.compile(r"(.*) - at `\$\.?(.*)`", re.DOTALL)  # msgspec's "<what> - at `$.<field>`"
+
+
+def _convert(table: Any, kind: type, source: str) -> Any:
+    """`table` as the Struct `kind`; a ValidationError as "source: field: what"."""
+    try:
+        return msgspec.convert(table, kind, strict=True)
+    except msgspec.ValidationError as err:
+        at = _AT.fullmatch(str(err))
+        raise ScenarioError(f"{source}: {at[2]}: {at[1]}" if at else f"{source}: {err}") from None
+
+
+def _fail(source: str, where: str, message: str) -> ScenarioError:
+    return ScenarioError(f"{source}: {where}: {message}")
 
 
 def _resolve_path(path: str) -> str:
@@ -219,234 +348,136 @@ def _resolve_path(path: str) -> str:
     return str(p.resolve())
 
 
-def _parse_network(ctx: _Ctx, net: dict) -> GeneratedNetwork | NetworkFiles:
-    kind = ctx.get(net, "kind", "network", str)
-    if kind == "files":
-        net_file = _resolve_path(ctx.get(net, "net_file", "network", str))
-        routes = ctx.get(net, "route_files", "network", list)
-        if not routes:
-            raise ctx.fail("network.route_files", "needs at least one route file")
-        route_files = tuple(_resolve_path(r) for r in routes)
-        for where, p in [("network.net_file", net_file)] + [
-            (f"network.route_files[{i}]", r) for i, r in enumerate(route_files)
-        ]:
-            if not Path(p).is_file():
-                raise ctx.fail(where, f"file not found: {p}")
-        return NetworkFiles(net_file=net_file, route_files=route_files)
-    if kind != "generated":
-        raise ctx.fail("network.kind", f"expected 'generated' or 'files', got {kind!r}")
-    nodes = []
-    for i, n in enumerate(ctx.get(net, "nodes", "network", list)):
-        w = f"network.nodes[{i}]"
-        nodes.append(
-            Node(
-                id=ctx.get(n, "id", w, str),
-                x=ctx.get(n, "x", w, float),
-                y=ctx.get(n, "y", w, float),
-                type=ctx.get(n, "type", w, str, "priority"),
-            )
-        )
+def _files(source: str, net: _Files) -> NetworkFiles:
+    net_file = _resolve_path(net.net_file)
+    route_files = tuple(_resolve_path(r) for r in net.route_files)
+    for where, p in [("network.net_file", net_file)] + [
+        (f"network.route_files[{i}]", r) for i, r in enumerate(route_files)
+    ]:
+        if not Path(p).is_file():
+            raise _fail(source, where, f"file not found: {p}")
+    return NetworkFiles(net_file=net_file, route_files=route_files)
+
+
+def _generated(source: str, net: _Generated) -> GeneratedNetwork:
+    nodes = tuple(Node(n.id, n.x, n.y, n.type) for n in net.nodes)
     node_ids = {n.id for n in nodes}
     if len(node_ids) != len(nodes):
-        raise ctx.fail("network.nodes", "duplicate node id")
-    edges = []
-    for i, e in enumerate(ctx.get(net, "edges", "network", list)):
-        w = f"network.edges[{i}]"
-        edge = Edge(
-            id=ctx.get(e, "id", w, str),
-            from_node=ctx.get(e, "from", w, str),
-            to_node=ctx.get(e, "to", w, str),
-            lanes=ctx.get(e, "lanes", w, int),
-            speed=ctx.get(e, "speed", w, float),
-        )
-        for end in ("from_node", "to_node"):
-            if getattr(edge, end) not in node_ids:
-                raise ctx.fail(f"{w}.{end[:-5]}", f"unknown node {getattr(edge, end)!r}")
-        if edge.lanes < 1 or edge.speed <= 0:
-            raise ctx.fail(w, "lanes must be >= 1 and speed > 0")
-        edges.append(edge)
+        raise _fail(source, "network.nodes", "duplicate node id")
+    for i, e in enumerate(net.edges):
+        for key, node in (("from", e.from_), ("to", e.to)):
+            if node not in node_ids:
+                raise _fail(source, f"network.edges[{i}].{key}", f"unknown node {node!r}")
+    edges = tuple(Edge(e.id, e.from_, e.to, e.lanes, e.speed) for e in net.edges)
     lanes_of = {e.id: e.lanes for e in edges}
     if len(lanes_of) != len(edges):
-        raise ctx.fail("network.edges", "duplicate edge id")
-    conns = []
-    for i, c in enumerate(ctx.get(net, "connections", "network", list, [])):
+        raise _fail(source, "network.edges", "duplicate edge id")
+    for i, c in enumerate(net.connections):
         w = f"network.connections[{i}]"
-        conn = Connection(
-            from_edge=ctx.get(c, "from", w, str),
-            to_edge=ctx.get(c, "to", w, str),
-            from_lane=ctx.get(c, "from_lane", w, int),
-            to_lane=ctx.get(c, "to_lane", w, int),
-            dir=ctx.get(c, "dir", w, str, ""),
-        )
-        for edge_f, lane_f, key in (
-            ("from_edge", "from_lane", "from"),
-            ("to_edge", "to_lane", "to"),
-        ):
-            eid = getattr(conn, edge_f)
+        for eid, lane, key, lane_key in ((c.from_, c.from_lane, "from", "from_lane"),
+                                         (c.to, c.to_lane, "to", "to_lane")):  # fmt: skip
             if eid not in lanes_of:
-                raise ctx.fail(f"{w}.{key}", f"unknown edge {eid!r}")
-            if not 0 <= getattr(conn, lane_f) < lanes_of[eid]:
-                raise ctx.fail(f"{w}.{lane_f}", f"edge {eid!r} has {lanes_of[eid]} lanes")
-        conns.append(conn)
-    opts = tuple(str(o) for o in ctx.get(net, "netconvert_options", "network", list, []))
-    return GeneratedNetwork(tuple(nodes), tuple(edges), tuple(conns), opts)
+                raise _fail(source, f"{w}.{key}", f"unknown edge {eid!r}")
+            if not 0 <= lane < lanes_of[eid]:
+                raise _fail(source, f"{w}.{lane_key}", f"edge {eid!r} has {lanes_of[eid]} lanes")
+    conns = tuple(Connection(c.from_, c.to, c.from_lane, c.to_lane, c.dir) for c in net.connections)
+    return GeneratedNetwork(nodes, edges, conns, net.netconvert_options)
 
 
-def _parse_disturbances(ctx: _Ctx, table: dict, base: Disturbances, where: str) -> Disturbances:
-    values: dict[str, Any] = {}
-    for f in dataclasses.fields(Disturbances):
-        if f.name == "name":
-            continue
-        if f.name in table:
-            kind = type(getattr(base, f.name))
-            values[f.name] = ctx.get(table, f.name, where, kind)
-    unknown = set(table) - {f.name for f in dataclasses.fields(Disturbances)}
-    if unknown:
-        raise ctx.fail(where, f"unknown keys {sorted(unknown)}")
-    out = dataclasses.replace(base, **values)
+def _disturbances(source: str, where: str, d: _Disturbances, base: Disturbances) -> Disturbances:
+    given = {k: v for k, v in msgspec.structs.asdict(d).items() if v is not UNSET}
+    out = dataclasses.replace(base, **given)
     if out.weather_end <= out.weather_start:
-        raise ctx.fail(f"{where}.weather_end", "must be after weather_start")
-    if out.accident_window_m <= 0 or out.accident_duration_s <= 0:
-        raise ctx.fail(where, "accident_window_m and accident_duration_s must be > 0")
+        raise _fail(source, f"{where}.weather_end", "must be after weather_start")
     return out
 
 
 def load_disturbances(name: str, base: Disturbances | None = None) -> Disturbances:
     """A named disturbance set (S1..S4) from configs/scenarios/disturbances.toml over `base`."""
-    ctx = _Ctx(str(DISTURBANCES_FILE))
+    source = str(DISTURBANCES_FILE)
     with open(DISTURBANCES_FILE, "rb") as f:
         table = tomllib.load(f)
     if name not in table:
-        raise ctx.fail(name, f"unknown disturbance set; known: {sorted(table)}")
-    out = _parse_disturbances(ctx, table[name], base or Disturbances(), name)
+        raise _fail(source, name, f"unknown disturbance set; known: {sorted(table)}")
+    given = _convert(table[name], _Disturbances, f"{source}: {name}")
+    out = _disturbances(source, name, given, base or Disturbances())
     return dataclasses.replace(out, name=name)
 
 
-def _parse_demand(ctx: _Ctx, d: dict, edge_ids: set[str], vtype_ids: set[str]) -> Demand:
-    knots = []
-    for i, k in enumerate(ctx.get(d, "knots", "demand", list)):
-        if not (isinstance(k, list) and len(k) == 2):
-            raise ctx.fail(f"demand.knots[{i}]", f"expected [t, m], got {k!r}")
-        t, m = float(k[0]), float(k[1])
+def _demand(source: str, d: _Demand, edge_ids: set[str], vtype_ids: set[str]) -> Demand:
+    for i, (t, m) in enumerate(d.knots):
         if m <= 0 or not math.isfinite(m):
-            raise ctx.fail(f"demand.knots[{i}]", f"multiplier must be > 0, got {m}")
-        if knots and t <= knots[-1][0]:
-            raise ctx.fail(f"demand.knots[{i}]", "knot times must increase")
-        knots.append((t, m))
-    if not knots:
-        raise ctx.fail("demand.knots", "needs at least one knot")
-    routes = []
-    for i, r in enumerate(ctx.get(d, "routes", "demand", list)):
-        w = f"demand.routes[{i}]"
-        route = Route(ctx.get(r, "id", w, str), tuple(ctx.get(r, "edges", w, list)))
-        for e in route.edges:
+            raise _fail(source, f"demand.knots[{i}]", f"multiplier must be > 0, got {m}")
+        if i and t <= d.knots[i - 1][0]:
+            raise _fail(source, f"demand.knots[{i}]", "knot times must increase")
+    for i, r in enumerate(d.routes):
+        for e in r.edges:
             if e not in edge_ids:
-                raise ctx.fail(f"{w}.edges", f"unknown edge {e!r}")
-        routes.append(route)
-    route_ids = {r.id for r in routes}
-    streams = []
-    for i, s in enumerate(ctx.get(d, "streams", "demand", list)):
-        w = f"demand.streams[{i}]"
-        stream = Stream(
-            route=ctx.get(s, "route", w, str),
-            vtype=ctx.get(s, "vtype", w, str),
-            count=ctx.get(s, "count", w, int),
-            depart_lane=ctx.get(s, "depart_lane", w, int),
-            base_headway=ctx.get(s, "base_headway", w, float, None),
-        )
-        if stream.route not in route_ids:
-            raise ctx.fail(f"{w}.route", f"unknown route {stream.route!r}")
-        if stream.vtype not in vtype_ids:
-            raise ctx.fail(f"{w}.vtype", f"unknown vtype {stream.vtype!r}")
-        if stream.count < 0:
-            raise ctx.fail(f"{w}.count", "must be >= 0")
-        if stream.base_headway is not None and stream.base_headway <= 0:
-            raise ctx.fail(f"{w}.base_headway", "must be > 0")
-        streams.append(stream)
+                raise _fail(source, f"demand.routes[{i}].edges", f"unknown edge {e!r}")
+    route_ids = {r.id for r in d.routes}
+    for i, s in enumerate(d.streams):
+        if s.route not in route_ids:
+            raise _fail(source, f"demand.streams[{i}].route", f"unknown route {s.route!r}")
+        if s.vtype not in vtype_ids:
+            raise _fail(source, f"demand.streams[{i}].vtype", f"unknown vtype {s.vtype!r}")
     return Demand(
-        end=ctx.get(d, "end", "demand", float),
-        knots=tuple(knots),
-        depart_decimals=ctx.get(d, "depart_decimals", "demand", int, 2),
-        seed=ctx.get(d, "seed", "demand", int, 0),
-        routes=tuple(routes),
-        streams=tuple(streams),
+        end=d.end,
+        knots=d.knots,
+        depart_decimals=d.depart_decimals,
+        seed=d.seed,
+        routes=tuple(Route(r.id, r.edges) for r in d.routes),
+        streams=tuple(
+            Stream(s.route, s.vtype, s.count, s.depart_lane, s.base_headway) for s in d.streams
+        ),
     )
 
 
 def parse_scenario(table: dict, source: str = "<scenario>") -> Scenario:
     """Build a validated Scenario from a parsed TOML table."""
-    ctx = _Ctx(source)
-    name = ctx.get(table, "name", "", str)
-    network = _parse_network(ctx, ctx.get(table, "network", "", dict))
-    sig = ctx.get(table, "signal", "", dict)
-    ap = ctx.get(sig, "action_phases", "signal", list)
-    if len(ap) != 2 or not all(isinstance(p, int) and p >= 0 for p in ap):
-        raise ctx.fail("signal.action_phases", f"expected two phase indices >= 0, got {ap!r}")
-    program = tuple(
-        Phase(
-            ctx.get(p, "state", f"signal.program[{i}]", str),
-            ctx.get(p, "duration", f"signal.program[{i}]", float),
-        )
-        for i, p in enumerate(ctx.get(sig, "program", "signal", list, []))
-    )
-    if isinstance(network, GeneratedNetwork):
+    net = _convert(table, _Head, source).network
+    generated = isinstance(net, _Generated)
+    network = _generated(source, net) if generated else _files(source, net)
+    raw: _Scenario = _convert(table, _Scenario, source)
+    sig = raw.signal
+    program = tuple(Phase(p.state, p.duration) for p in sig.program)
+    if generated:
         if not program:
-            raise ctx.fail("signal.program", "a generated network needs a signal program")
+            raise _fail(source, "signal.program", "a generated network needs a signal program")
         if len({len(p.state) for p in program}) != 1:
-            raise ctx.fail("signal.program", "all phase states must have the same length")
-    if program and max(ap) >= len(program):
-        raise ctx.fail("signal.action_phases", f"index beyond the {len(program)}-phase program")
-    signal = Signal(
-        tls_id=ctx.get(sig, "tls_id", "signal", str),
-        action_phases=(ap[0], ap[1]),
-        program=program,
-        initial_phase=ctx.get(sig, "initial_phase", "signal", int, None),
-    )
-    dirs = ctx.get(table, "directions", "", dict)
-    directions = tuple(tuple(ctx.get(dirs, d, "directions", list)) for d in DIRECTIONS)
+            raise _fail(source, "signal.program", "all phase states must have the same length")
+    if program and max(sig.action_phases) >= len(program):
+        raise _fail(
+            source, "signal.action_phases", f"index beyond the {len(program)}-phase program"
+        )
+    directions = (raw.directions.NS, raw.directions.EW)
     flat = [e for d in directions for e in d]
     if len(set(flat)) != len(flat) or not all(directions):
-        raise ctx.fail("directions", "each direction needs edges, and no edge may be in both")
-    if isinstance(network, GeneratedNetwork):
-        edge_ids = {e.id for e in network.edges}
-        for e in flat:
-            if e not in edge_ids:
-                raise ctx.fail("directions", f"unknown edge {e!r}")
-    sim_t = ctx.get(table, "simulation", "", dict, {})
-    simulation = SimulationOptions(
-        begin=ctx.get(sim_t, "begin", "simulation", float, 0.0),
-        end=ctx.get(sim_t, "end", "simulation", float, 3600.0),
-        time_to_teleport=ctx.get(sim_t, "time_to_teleport", "simulation", float, -1.0),
-        decision_interval=ctx.get(sim_t, "decision_interval", "simulation", int, 10),
-        sumo_options=tuple(str(o) for o in ctx.get(sim_t, "sumo_options", "simulation", list, [])),
-    )
-    if simulation.decision_interval < 1:
-        raise ctx.fail("simulation.decision_interval", "must be >= 1 (s)")
-    disturbances = _parse_disturbances(
-        ctx, ctx.get(table, "disturbances", "", dict, {}), Disturbances(), "disturbances"
-    )
-    vtypes = []
-    for i, v in enumerate(ctx.get(table, "vtypes", "", list, [])):
-        w = f"vtypes[{i}]"
-        attrs = ctx.get(v, "attrs", w, dict, {})
-        vtypes.append(VType(ctx.get(v, "id", w, str), tuple((k, str(a)) for k, a in attrs.items())))
+        raise _fail(source, "directions", "each direction needs edges, and no edge may be in both")
+    edge_ids = {e.id for e in network.edges} if isinstance(network, GeneratedNetwork) else None
+    for e in flat if edge_ids is not None else ():
+        if e not in edge_ids:
+            raise _fail(source, "directions", f"unknown edge {e!r}")
+    vtypes = tuple(VType(v.id, tuple((k, str(a)) for k, a in v.attrs.items())) for v in raw.vtypes)
     demand = None
-    if "demand" in table:
-        if not isinstance(network, GeneratedNetwork):
-            raise ctx.fail("demand", "a 'files' network brings its own routes; remove [demand]")
-        demand = _parse_demand(
-            ctx, table["demand"], {e.id for e in network.edges}, {v.id for v in vtypes}
-        )
-    elif isinstance(network, GeneratedNetwork):
-        raise ctx.fail("demand", "a generated network needs a [demand] table")
+    if raw.demand is not None:
+        if edge_ids is None:
+            raise _fail(
+                source, "demand", "a 'files' network brings its own routes; remove [demand]"
+            )
+        demand = _demand(source, raw.demand, edge_ids, {v.id for v in vtypes})
+    elif generated:
+        raise _fail(source, "demand", "a generated network needs a [demand] table")
+    sim = raw.simulation
     return Scenario(
-        name=name,
+        name=raw.name,
         network=network,
-        signal=signal,
-        directions=(directions[0], directions[1]),
-        simulation=simulation,
-        disturbances=disturbances,
-        vtypes=tuple(vtypes),
+        signal=Signal(sig.tls_id, sig.action_phases, program, sig.initial_phase),
+        directions=directions,
+        simulation=SimulationOptions(
+            sim.begin, sim.end, sim.time_to_teleport, sim.decision_interval, sim.sumo_options
+        ),
+        disturbances=_disturbances(source, "disturbances", raw.disturbances, Disturbances()),
+        vtypes=vtypes,
         demand=demand,
     )
 

@@ -86,8 +86,12 @@ def test_content_hash__changes_with_demand():
         (lambda t: t["demand"]["streams"][0].update(route="x_to_y"), r"streams\[0\]\.route"),
         (lambda t: t["demand"]["knots"].append([100, 1.0]), r"knots\[7\]"),
         (lambda t: t["disturbances"].update(weather="yes"), r"disturbances\.weather"),
-        (lambda t: t["disturbances"].update(rain=True), "unknown keys"),
+        (lambda t: t["disturbances"].update(rain=True), "unknown field `rain`"),
         (lambda t: t.pop("demand"), "demand"),
+        (lambda t: t.update(extra=1), "unknown field `extra`"),
+        (lambda t: t["network"].update(kind="nope"), r"network\.kind: Invalid value 'nope'"),
+        (lambda t: t["simulation"].update(decision_interval=0), r"simulation\.decision_interval"),
+        (lambda t: t["signal"].update(action_phases=[0, -1]), r"signal\.action_phases\[1\]"),
     ],
 )
 def test_parse_scenario__bad_field_is_named(mutate, field):
