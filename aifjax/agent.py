@@ -6,9 +6,9 @@ action followed by a greedy continuation to horizon H), act (best policy's first
 from the marginal of q(pi) = softmax(-precision * G)), and carry the prior for the next step
 (the posterior predicted through the chosen action).
 
-Interface (STYLE): ``init(model) -> state``; ``step(model, state, obs, key) -> (state, action,
-trace)``. Write it for one simulation and batch with ``jax.vmap`` (``in_axes=None`` for a shared
-model). Shapes: F factors, S states, A joint actions, P policies.
+Interface (STYLE): ``init(model) -> state``; ``step(key, model, state, obs) -> (state, action,
+trace)``, key first. Write it for one simulation and batch with ``jax.vmap`` (``in_axes=None`` for
+a shared model). Shapes: F factors, S states, A joint actions, P policies.
 """
 
 from __future__ import annotations
@@ -110,7 +110,7 @@ class AgentTrace(NamedTuple):
 
 class Agent(NamedTuple):
     init: Callable[[Model], AgentState]
-    step: Callable[[Model, AgentState, Array, Array], tuple[AgentState, Array, AgentTrace]]
+    step: Callable[[Array, Model, AgentState, Array], tuple[AgentState, Array, AgentTrace]]
 
 
 def _select(predicted: Array, action: Array) -> Array:
@@ -152,7 +152,7 @@ def make_agent(config: AgentConfig = AgentConfig()) -> Agent:
         return pols, comps
 
     def step(
-        model: Model, state: AgentState, obs: Array, key: Array
+        key: Array, model: Model, state: AgentState, obs: Array
     ) -> tuple[AgentState, Array, AgentTrace]:
         n_act = model.transitions.shape[1]
         posterior = infer_states(model, state.prior, obs)

@@ -343,12 +343,12 @@ def aifjax_categorical(depth: int, how: str = "dot"):
     agent = ax.make_agent(
         ax.AgentConfig(planner="exhaustive", depth=depth, gamma=1.0, lam=1.0, contract=how)
     )
-    full = jax.jit(jax.vmap(agent.step, in_axes=(None, 0, 0, 0)))
+    full = jax.jit(jax.vmap(lambda m, s, o, k: agent.step(k, m, s, o), in_axes=(None, 0, 0, 0)))
 
     def matched(model, state, obs, key):
         # the outputs pymdp's step returns (action, policy EFE), plus the new state; XLA drops
         # the parts of the trace nobody reads
-        new_state, action, trace = agent.step(model, state, obs, key)
+        new_state, action, trace = agent.step(key, model, state, obs)
         return new_state, action, trace.policy_efe.g
 
     return model, agent, jax.jit(jax.vmap(matched, in_axes=(None, 0, 0, 0))), full
@@ -532,7 +532,7 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
     floor_fn = jax.jit(lambda p, pr, o: pr)
     controller, model = _reference_controller(horizon)
     ctrl_fn = jax.jit(
-        jax.vmap(lambda p, s, o: controller.step(p, s, o, None), in_axes=(None, 0, 0))
+        jax.vmap(lambda p, s, o: controller.step(None, p, s, o), in_axes=(None, 0, 0))
     )
     for batch in batches:
         prior = jnp.asarray(np.broadcast_to(INITIAL, (batch, 2, 6)))

@@ -70,7 +70,7 @@ def explain(path: str, seed: int, time: float, controller_name: str, model_path:
         jnp.asarray(run.observed[:n]), jnp.asarray(run.co2[:n]), jnp.asarray(run.bus[:n])
     )
     valid = jnp.ones((n,), bool)
-    _, traces = jax.jit(lambda o, v, k: replay(controller, params, o, v, k))(
+    _, traces = jax.jit(lambda o, v, k: replay(k, controller, params, o, v))(
         obs, valid, jax.random.key(seed)
     )
     tr = {k: np.asarray(v[tick]) for k, v in traces._asdict().items()}

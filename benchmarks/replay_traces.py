@@ -35,7 +35,7 @@ def replay_file(path: str | Path, controller, params):
     )
     valid = jnp.asarray(batch["valid"])
     keys = jax.vmap(jax.random.key)(jnp.asarray([r.seed for r in runs]))
-    fn = jax.jit(jax.vmap(lambda o, v, k: replay(controller, params, o, v, k)))
+    fn = jax.jit(jax.vmap(lambda o, v, k: replay(k, controller, params, o, v)))
     start = time.perf_counter()
     compiled = fn.lower(obs, valid, keys).compile()
     compile_s = time.perf_counter() - start

@@ -166,7 +166,7 @@ def make_aif(
         return PaperState(log_prior=jnp.log(jnp.asarray(params.initial_belief)))
 
     def step(
-        params: TrafficModel, state: PaperState, obs: Observation, key: Array
+        key: Array, params: TrafficModel, state: PaperState, obs: Observation
     ) -> tuple[PaperState, Array, AIFTrace]:
         del key  # deterministic
         for field in ("count", "co2", "bus"):

@@ -159,7 +159,7 @@ def make_aif_reference(horizon: int = 500) -> Controller:
         return ReferenceState(prior=jnp.asarray(params.initial_belief))
 
     def step(
-        params: TrafficModel, state: ReferenceState, obs: Observation, key: Array
+        key: Array, params: TrafficModel, state: ReferenceState, obs: Observation
     ) -> tuple[ReferenceState, Array, AIFTrace]:
         del key  # deterministic
         _check_obs("aif_reference", obs)

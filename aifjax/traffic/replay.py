@@ -1,9 +1,9 @@
 """Feeding a recorded sequence of observations through a controller: one `lax.scan` over ticks.
 
-Written for one simulation; batch over seeds with ``jax.vmap(..., in_axes=(None, 0, 0, 0))`` after
-closing over the controller. Ticks where ``valid`` is False (padding for runs with fewer ticks)
-leave the controller state unchanged; their actions and traces are still returned and should be
-ignored by the caller.
+Written for one simulation, key first; batch over seeds with
+``jax.vmap(lambda k, o, v: replay(k, controller, params, o, v))``. Ticks where ``valid`` is False
+(padding for runs with fewer ticks) leave the controller state unchanged; their actions and traces
+are still returned and should be ignored by the caller.
 
 Shapes: T ticks, D = 2 directions.
 """
@@ -22,7 +22,7 @@ Array = jax.Array
 
 
 def replay(
-    controller: Controller, params: Any, observations: Observation, valid: Array, key: Array
+    key: Array, controller: Controller, params: Any, observations: Observation, valid: Array
 ) -> tuple[Array, Any]:
     """Returns (actions (T,) int32, traces stacked over T) for one run.
 
@@ -40,7 +40,7 @@ def replay(
 
     def body(state: Any, xs: tuple[Observation, Array, Array]) -> tuple[Any, tuple[Array, Any]]:
         obs, ok, t = xs
-        new_state, action, trace = controller.step(params, state, obs, jax.random.fold_in(key, t))
+        new_state, action, trace = controller.step(jax.random.fold_in(key, t), params, state, obs)
         state = jax.tree.map(lambda new, old: jnp.where(ok, new, old), new_state, state)
         return state, (action, trace)
 

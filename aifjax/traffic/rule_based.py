@@ -51,7 +51,7 @@ def init(params: RuleBasedParams) -> RuleBasedState:
 
 
 def step(
-    params: RuleBasedParams, state: RuleBasedState, obs: Observation, key: Array
+    key: Array, params: RuleBasedParams, state: RuleBasedState, obs: Observation
 ) -> tuple[RuleBasedState, Array, RuleBasedTrace]:
     """One decision (SPEC 5). ``key`` is unused: the rule is deterministic."""
     del key

@@ -23,7 +23,7 @@ def test_step__infers_plans_acts_and_traces(planner):
     agent = ax.make_agent(cfg)
     state = agent.init(_MODEL)
     np.testing.assert_array_equal(state.prior, _MODEL.initial)
-    new, action, tr = jax.jit(agent.step)(_MODEL, state, _OBS, jax.random.key(0))
+    new, action, tr = jax.jit(agent.step)(jax.random.key(0), _MODEL, state, _OBS)
     # infer: exact Bayes per factor
     for f in range(2):
         ll = np_mvn_logpdf(_RAW["means"][f], _RAW["covs"][f], np.asarray(_OBS[f]))
@@ -64,8 +64,8 @@ def test_step__cycle_check_gives_the_plain_planner_s_decision():
     state = plain.init(_MODEL)
     key = jax.random.key(0)
     for obs in (_OBS, -_OBS, 2.0 * _OBS):
-        _, a0, t0 = jax.jit(plain.step)(_MODEL, state, obs, key)
-        _, a1, t1 = jax.jit(cycled.step)(_MODEL, state, obs, key)
+        _, a0, t0 = jax.jit(plain.step)(key, _MODEL, state, obs)
+        _, a1, t1 = jax.jit(cycled.step)(key, _MODEL, state, obs)
         assert int(a0) == int(a1)
         for x, y in zip(t0.policy_efe, t1.policy_efe, strict=True):
             np.testing.assert_allclose(x, y, rtol=1e-12)
@@ -82,7 +82,7 @@ def test_step__categorical_model_with_integer_observations():
     model, raw = random_categorical_model(np.random.default_rng(3), f=2, s=5, o=4, a=3)
     agent = ax.make_agent(ax.AgentConfig(planner="exhaustive", depth=2))
     _, action, tr = jax.jit(agent.step)(
-        model, agent.init(model), jnp.array([1, 3]), jax.random.key(0)
+        jax.random.key(0), model, agent.init(model), jnp.array([1, 3])
     )
     for f, o in enumerate([1, 3]):
         with np.errstate(divide="ignore"):
@@ -97,12 +97,12 @@ def test_step__vmapped_seeds_give_different_draws():
     )
     state = agent.init(_MODEL)
     keys = jax.random.split(jax.random.key(42), 64)
-    step = jax.jit(jax.vmap(agent.step, in_axes=(None, None, None, 0)))
-    _, actions, tr = step(_MODEL, state, _OBS, keys)
+    step = jax.jit(jax.vmap(agent.step, in_axes=(0, None, None, None)))
+    _, actions, tr = step(keys, _MODEL, state, _OBS)
     # precision ~ 0: near-uniform action probabilities, so 64 seeds must not all agree
     np.testing.assert_allclose(tr.action_probs, 0.5, atol=0.01)
     assert 10 < int(actions.sum()) < 54
-    _, again, _ = step(_MODEL, state, _OBS, keys)
+    _, again, _ = step(keys, _MODEL, state, _OBS)
     np.testing.assert_array_equal(actions, again)  # same keys, same draws
 
 
@@ -113,16 +113,16 @@ def test_step__batched_equals_loop_and_compiles_once():
     state = agent.init(_MODEL)
     states = jax.tree.map(lambda x: jnp.broadcast_to(x, (6, *x.shape)), state)
     keys = jax.random.split(jax.random.key(0), 6)
-    batched = jax.jit(jax.vmap(agent.step, in_axes=(None, 0, 0, 0)))
-    new_b, act_b, tr_b = batched(_MODEL, states, obs, keys)
+    batched = jax.jit(jax.vmap(agent.step, in_axes=(0, None, 0, 0)))
+    new_b, act_b, tr_b = batched(keys, _MODEL, states, obs)
     single = jax.jit(agent.step)
     for i in range(6):
-        new_i, act_i, tr_i = single(_MODEL, state, obs[i], keys[i])
+        new_i, act_i, tr_i = single(keys[i], _MODEL, state, obs[i])
         assert int(act_b[i]) == int(act_i)
         np.testing.assert_allclose(new_b.prior[i], new_i.prior, rtol=1e-12)
         np.testing.assert_allclose(tr_b.policy_efe.g[i], tr_i.policy_efe.g, rtol=1e-12)
     assert single._cache_size() == 1
-    batched(_MODEL, new_b, obs, keys)
+    batched(keys, _MODEL, new_b, obs)
     assert batched._cache_size() == 1
 
 
@@ -130,7 +130,7 @@ def test_step__runs_in_float32():
     m32, _ = random_gaussian_model(np.random.default_rng(0), f=2, s=5, o=3, a=2, dtype=np.float32)
     agent = ax.make_agent(ax.AgentConfig(horizon=10))
     state, _, tr = jax.jit(agent.step)(
-        m32, agent.init(m32), _OBS.astype(jnp.float32), jax.random.key(0)
+        jax.random.key(0), m32, agent.init(m32), _OBS.astype(jnp.float32)
     )
     assert state.prior.dtype == jnp.float32 and tr.policy_efe.g.dtype == jnp.float32
     assert np.all(np.isfinite(tr.policy_efe.g))

@@ -24,7 +24,7 @@ def test_readme_example__two_factor_agent_init_step_and_batch():
     state = agent.init(model)
     step = jax.jit(agent.step)
     state, action, trace = step(
-        model, state, jnp.array([[5.5, 2.0], [0.5, 0.1]]), jax.random.key(0)
+        jax.random.key(0), model, state, jnp.array([[5.5, 2.0], [0.5, 0.1]])
     )
     # factor 0 observed near the congested state, factor 1 near the empty one: action 0 drains
     # factor 0 and is preferred
@@ -34,8 +34,8 @@ def test_readme_example__two_factor_agent_init_step_and_batch():
     states = jax.tree.map(lambda x: jnp.broadcast_to(x, (16, *x.shape)), agent.init(model))
     batch_obs = jnp.asarray(rng.normal(3.0, 2.0, size=(16, 2, O)))
     keys = jax.random.split(jax.random.key(1), 16)
-    states, actions, traces = jax.jit(jax.vmap(agent.step, in_axes=(None, 0, 0, 0)))(
-        model, states, batch_obs, keys
+    states, actions, traces = jax.jit(jax.vmap(agent.step, in_axes=(0, None, 0, 0)))(
+        keys, model, states, batch_obs
     )
     assert actions.shape == (16,) and traces.policy_efe.g.shape == (16, 2)
     np.testing.assert_allclose(states.prior.sum(-1), 1.0)

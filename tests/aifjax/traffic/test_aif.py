@@ -136,7 +136,7 @@ def test_step__matches_numpy_brute_force(model, depth, rescale, estimator):
     rng = np.random.default_rng(depth + 10 * rescale)
     for _ in range(4):
         obs = (rng.integers(0, 35, 2), rng.uniform(0, 70000, 2), rng.integers(0, 4, 2))
-        state, action, trace = step(model, state, Observation(*map(jnp.asarray, obs)), KEY)
+        state, action, trace = step(KEY, model, state, Observation(*map(jnp.asarray, obs)))
         ref_action, g, post, log_prior = _np_decide(
             nm, log_prior, obs, horizon, depth, rescale, div
         )
@@ -163,8 +163,8 @@ def test_step__deeper_search_never_worse(nns, new, bns, bew):
     obs = Observation(
         jnp.asarray([nns, new]), jnp.asarray([20000.0, 30000.0]), jnp.asarray([bns, bew])
     )
-    g1 = _SHALLOW_STEP(m, _SHALLOW.init(m), obs, KEY)[2].G
-    g3 = _DEEP_STEP(m, _DEEP.init(m), obs, KEY)[2].G
+    g1 = _SHALLOW_STEP(KEY, m, _SHALLOW.init(m), obs)[2].G
+    g3 = _DEEP_STEP(KEY, m, _DEEP.init(m), obs)[2].G
     assert (np.asarray(g3) <= np.asarray(g1) + 1e-12).all()
 
 
@@ -202,11 +202,11 @@ def test_step__vmap_equals_loop(model):
     )
     states = jax.vmap(lambda _: controller.init(model))(jnp.arange(3))
     keys = jax.random.split(KEY, 3)
-    batched = jax.jit(jax.vmap(controller.step, in_axes=(None, 0, 0, 0)))(model, states, obs, keys)
+    batched = jax.jit(jax.vmap(controller.step, in_axes=(0, None, 0, 0)))(keys, model, states, obs)
     jitted = jax.jit(controller.step)
     for i in range(3):
         obs_i = jax.tree.map(lambda x, i=i: x[i], obs)
-        single = jitted(model, controller.init(model), obs_i, keys[i])
+        single = jitted(keys[i], model, controller.init(model), obs_i)
         assert int(single[1]) == int(batched[1][i])
         np.testing.assert_allclose(single[2].G, batched[2].G[i], rtol=1e-12)
 
@@ -214,7 +214,7 @@ def test_step__vmap_equals_loop(model):
 def test_step__zero_load_uses_equal_shares(model):
     controller = get_controller("aif", horizon=4)
     obs = Observation(jnp.asarray([0, 0]), jnp.asarray([0.0, 0.0]), jnp.asarray([0, 0]))
-    _, action, trace = controller.step(model, controller.init(model), obs, KEY)
+    _, action, trace = controller.step(KEY, model, controller.init(model), obs)
     assert np.isfinite(np.asarray(trace.G)).all() and int(action) in (0, 1)
 
 
@@ -230,8 +230,8 @@ def test_step__runs_in_float32_close_to_float64(model):
     controller = get_controller("aif", horizon=20)
     model32 = jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), model)
     obs = Observation(jnp.asarray([12, 7]), jnp.asarray([30000.0, 15000.0]), jnp.asarray([1, 0]))
-    s32, a32, t32 = jax.jit(controller.step)(model32, controller.init(model32), obs, KEY)
-    _, a64, t64 = jax.jit(controller.step)(model, controller.init(model), obs, KEY)
+    s32, a32, t32 = jax.jit(controller.step)(KEY, model32, controller.init(model32), obs)
+    _, a64, t64 = jax.jit(controller.step)(KEY, model, controller.init(model), obs)
     assert t32.G.dtype == jnp.float32 and s32.log_prior.dtype == jnp.float32
     np.testing.assert_allclose(t32.G, t64.G, rtol=1e-4)
     assert int(a32) == int(a64)

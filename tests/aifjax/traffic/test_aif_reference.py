@@ -101,7 +101,7 @@ def test_step__matches_numpy_transcription(spec):
     for _ in range(6):
         obs = (rng.integers(0, 35, 2), rng.uniform(0, 60000, 2), rng.integers(0, 4, 2))
         jobs = Observation(*(jnp.asarray(x) for x in obs))
-        state, action, trace = step(spec.model, state, jobs, jax.random.key(0))
+        state, action, trace = step(jax.random.key(0), spec.model, state, jobs)
         decision, g, post, prior = _numpy_decide(spec.model, obs, prior, horizon)
         assert int(action) == decision
         np.testing.assert_allclose(trace.G, g, rtol=1e-10)
@@ -123,16 +123,16 @@ def test_step__jit_equals_no_jit_and_vmap_equals_loop(spec):
     )
     states = jax.vmap(lambda _: controller.init(spec.model))(jnp.arange(3))
     keys = jax.random.split(jax.random.key(0), 3)
-    batched = jax.jit(jax.vmap(controller.step, in_axes=(None, 0, 0, 0)))(
-        spec.model, states, obs, keys
+    batched = jax.jit(jax.vmap(controller.step, in_axes=(0, None, 0, 0)))(
+        keys, spec.model, states, obs
     )
     jitted = jax.jit(controller.step)
     for i in range(3):
         obs_i = jax.tree.map(lambda x, i=i: x[i], obs)
-        single = jitted(spec.model, controller.init(spec.model), obs_i, keys[i])
+        single = jitted(keys[i], spec.model, controller.init(spec.model), obs_i)
         assert int(single[1]) == int(batched[1][i])
         np.testing.assert_allclose(single[2].G, batched[2].G[i], rtol=1e-12)
-    eager = controller.step(spec.model, controller.init(spec.model), obs_i, keys[2])
+    eager = controller.step(keys[2], spec.model, controller.init(spec.model), obs_i)
     assert int(eager[1]) == int(single[1])
     np.testing.assert_allclose(eager[2].G, single[2].G, rtol=1e-12)
 
@@ -168,7 +168,7 @@ def _replay_file(path, spec, horizon):
         jnp.asarray(batch["count"]), jnp.asarray(batch["co2"]), jnp.asarray(batch["bus"])
     )
     keys = jax.vmap(jax.random.key)(jnp.arange(len(runs)))
-    actions = jax.jit(jax.vmap(lambda o, v, k: replay(controller, spec.model, o, v, k)[0]))(
+    actions = jax.jit(jax.vmap(lambda o, v, k: replay(k, controller, spec.model, o, v)[0]))(
         obs, jnp.asarray(batch["valid"]), keys
     )
     phase = np.where(np.asarray(actions) == 0, 0, 2)
@@ -203,4 +203,4 @@ def test_step__refuses_float32(spec):
     model32 = jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), spec.model)
     obs = Observation(jnp.asarray([3, 4]), jnp.asarray([1000.0, 2000.0]), jnp.asarray([0, 0]))
     with pytest.raises(ValueError, match="float64"):
-        controller.step(model32, controller.init(model32), obs, jax.random.key(0))
+        controller.step(jax.random.key(0), model32, controller.init(model32), obs)

@@ -45,7 +45,7 @@ def _run(counts, buses):
     actions = []
     for n, b in zip(counts, buses, strict=True):
         obs = Observation(jnp.asarray(n), jnp.zeros(2), jnp.asarray(b))
-        state, action, _ = step(params, state, obs, KEY)
+        state, action, _ = step(KEY, params, state, obs)
         assert action.dtype == jnp.int32 and action.shape == ()
         actions.append(int(action))
     return actions
@@ -82,13 +82,13 @@ def test_step__bus_bonus_and_main_bonus():
     state = controller.init(params)
     # S_NS = 3 + 5 = 8, S_EW = 5 + 2 = 7: NS strictly larger, switch.
     obs = Observation(jnp.array([3, 5]), jnp.zeros(2), jnp.array([1, 0]))
-    state, action, trace = controller.step(params, state, obs, KEY)
+    state, action, trace = controller.step(KEY, params, state, obs)
     np.testing.assert_allclose(trace.score, [8.0, 7.0])
     assert int(action) == 0 and bool(trace.switched) and int(state.evals) == 0
     # a tie does not switch: S_NS = 5, S_EW = 3 + 2 = 5 (k would allow it only from k = 2).
     state = state._replace(evals=jnp.asarray(3, jnp.int32))
     obs = Observation(jnp.array([5, 3]), jnp.zeros(2), jnp.array([0, 0]))
-    state, action, _ = controller.step(params, state, obs, KEY)
+    state, action, _ = controller.step(KEY, params, state, obs)
     assert int(action) == 0  # in NS; EW 5 is not strictly larger than NS 5
 
 
@@ -101,11 +101,11 @@ def test_step__vmap_equals_loop():
     states = jax.vmap(lambda _: controller.init(params))(jnp.arange(8))
     obs = Observation(jnp.asarray(counts), jnp.zeros((8, 2)), jnp.asarray(buses))
     keys = jax.random.split(KEY, 8)
-    _, batched, _ = jax.vmap(controller.step, in_axes=(None, 0, 0, 0))(params, states, obs, keys)
+    _, batched, _ = jax.vmap(controller.step, in_axes=(0, None, 0, 0))(keys, params, states, obs)
     single = [
         int(
             controller.step(
-                params, controller.init(params), jax.tree.map(lambda x, i=i: x[i], obs), KEY
+                KEY, params, controller.init(params), jax.tree.map(lambda x, i=i: x[i], obs)
             )[1]
         )
         for i in range(8)
@@ -118,4 +118,4 @@ def test_step__bad_shape_names_field():
     params = RuleBasedParams()
     obs = Observation(jnp.array([1, 2, 3]), jnp.zeros(2), jnp.array([0, 0]))
     with pytest.raises(ValueError, match=r"obs\.count"):
-        controller.step(params, controller.init(params), obs, KEY)
+        controller.step(KEY, params, controller.init(params), obs)
