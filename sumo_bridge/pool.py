@@ -60,16 +60,6 @@ from sumo_bridge.types import (
 log = logging.getLogger("sumo_bridge")
 
 
-def __getattr__(name: str) -> Any:
-    # RowFeeder lives in sumo_bridge.feeder (which imports this module); the old import path
-    # keeps working until its callers import it from the package.
-    if name == "RowFeeder":
-        from sumo_bridge.feeder import RowFeeder
-
-        return RowFeeder
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 def action_phases(scenario: Scenario, actions: np.ndarray, set_mask: np.ndarray | None = None):
     """Map actions (0 = NS green, 1 = EW green) to SUMO phase indices; -1 where not `set_mask`."""
     actions = np.asarray(actions)
