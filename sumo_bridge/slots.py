@@ -23,7 +23,7 @@ from sumo_bridge.types import Reply
 
 _CTX = mp.get_context("spawn")
 # A worker that has sent its record polls this long for the next phase before it sleeps: waking a
-# sleeping process costs tens of microseconds in a VM, a large part of a tick's overhead.
+# sleeping process is slow in a VM, a large part of a tick's overhead (README: the benchmarks).
 SPIN_S = 2e-4
 
 
