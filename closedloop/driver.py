@@ -1,16 +1,19 @@
 """The driver: SUMO worker pool -> sensor channel -> batched controller -> lights.
 
 A plain Python loop over pool batches (STYLE "The data flow"). Per batch, the rows with a fresh
-tick go to JAX as numpy arrays, the sensor channel draws the noisy counts with keys derived from
-(seed, tick), the controller's `step` runs vmapped over those rows (params shared, `in_axes=None`)
-in one jitted call, padded to a fixed size so it compiles once per size, and the decided actions
-go back to the pool as SUMO phase indices. Rows whose runs have ended, or that are still stepping
+tick go to JAX as numpy arrays, the sensor channel draws the noisy observations with keys derived
+from (seed, tick), the controller's `step` runs vmapped over those rows (params shared,
+`in_axes=None`) in one jitted call, padded to a fixed size so it compiles once per size, and the
+decided actions go back to the pool. Rows whose runs have ended, or that are still stepping
 (streaming, `min_ready`), keep their state; a row whose run ends starts the next seed at once.
+
+What differs between the paper's junction and a network (what is measured, how one simulation is
+decided, what goes back to SUMO, what a run's metrics are) is the scenario's wiring:
+`closedloop.junction.JunctionWiring` or `closedloop.network.NetworkWiring`.
 """
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -20,45 +23,20 @@ import jax.numpy as jnp
 import numpy as np
 
 from aifjax.traffic.controller import Controller
-from aifjax.traffic.sensor import SensorConfig, observe, tick_keys
-from aifjax.traffic.types import Measurement
-from closedloop.metrics import run_metrics
-from closedloop.traces import PHASE_OF_ACTION
-from sumo_bridge import (
-    RowFeeder,
-    RunFailure,
-    RunSummary,
-    Scenario,
-    SumoPool,
-    TickBatch,
-    action_phases,
-)
-
-TICK_FIELDS = ("time", "count", "heavy", "bus", "idle", "co2", "phase_shown", "weather", "pending")
+from aifjax.traffic.sensor import SensorConfig
+from closedloop.junction import JunctionWiring
+from closedloop.ticklog import TickLog
+from sumo_bridge import RowFeeder, RunFailure, RunSummary, Scenario, SumoPool
 
 
 @dataclass(frozen=True)
 class RunOutput:
-    """One finished (or failed) run: its summary, its paper metrics and its per-tick records."""
+    """One finished (or failed) run: its summary, its metrics and its per-tick records."""
 
     seed: int
     summary: RunSummary | RunFailure
-    metrics: dict[str, float]  # SPEC 4; empty for a failed run
+    metrics: dict[str, float]  # empty for a failed run
     ticks: dict[str, np.ndarray]  # columns over the run's T decision ticks
-
-
-def measurement_of(batch: TickBatch) -> Measurement:
-    """The pool's numpy batch as a (B,)-leading `Measurement` pytree of numpy leaves (a jitted
-    call takes them as they are: no eager conversion per leaf and tick)."""
-    return Measurement(
-        time=batch.time,
-        count=batch.count,
-        heavy=batch.heavy,
-        bus=batch.bus,
-        co2=batch.co2,
-        idle=batch.idle,
-        weather=batch.weather,
-    )
 
 
 def sensor_for(scenario: Scenario) -> SensorConfig:
@@ -66,21 +44,29 @@ def sensor_for(scenario: Scenario) -> SensorConfig:
     return SensorConfig(occlusion=bool(scenario.disturbances.occlusion))
 
 
-@functools.lru_cache(maxsize=32)
-def _decide_fn(controller: Controller, sensor: SensorConfig):
-    """jit(vmap(sensor + controller.step)) for one controller and sensor configuration.
+def wiring_for(pool: SumoPool, controller: Controller, params: Any, sensor: SensorConfig):
+    """The paper junction's wiring, or a network's when the pool runs a network scenario."""
+    if getattr(pool, "plans", None) is not None:
+        from closedloop.network import NetworkWiring
 
-    `decide(params, state, meas, roots, ticks, rows, valid)` steps the G distinct batch rows
-    `rows` of the (W,)-leading `state` and `roots`; `meas` and `ticks` are those rows' (G,)
-    inputs, `valid` (G,) marks fresh ticks (the other rows keep their state). One compilation
-    per G."""
+        return NetworkWiring(pool, controller, params, sensor)
+    return JunctionWiring(pool, controller, params, sensor)
 
-    def one(params, state, meas, root, tick):
-        sensor_key, controller_key = tick_keys(root, tick)
-        obs = observe(sensor_key, meas, sensor)
-        new_state, action, trace = controller.step(controller_key, params, state, obs)
-        return new_state, action, trace, obs
 
+_DECIDE: dict[tuple, Any] = {}  # wiring key -> its jitted decision: one per controller and sensor
+
+
+def _decide_fn(wiring) -> Any:
+    """jit(vmap(wiring.one)) over the decided rows: `decide(params, state, meas, roots, ticks,
+    rows, valid)` steps the G distinct batch rows `rows` of the (W,)-leading `state` and `roots`;
+    `meas` and `ticks` are those rows' (G,) inputs, `valid` (G,) marks fresh ticks (the other
+    rows keep their state). Cached by `wiring.key`; one compilation per G."""
+    if wiring.key not in _DECIDE:
+        _DECIDE[wiring.key] = _jitted(wiring.one)
+    return _DECIDE[wiring.key]
+
+
+def _jitted(one) -> Any:
     batched = jax.vmap(one, in_axes=(None, 0, 0, 0, 0))
 
     def decide(params, state, meas, roots, ticks, rows, valid):
@@ -91,82 +77,6 @@ def _decide_fn(controller: Controller, sensor: SensorConfig):
         return state, action, trace, obs
 
     return jax.jit(decide)
-
-
-def _columns(name: str, arr: np.ndarray) -> dict[str, np.ndarray]:
-    """(T, ...) -> columns over T: `name` for scalars, `name_<i>[_<j>...]` per element else."""
-    if arr.ndim == 1:
-        return {name: arr}
-    flat = arr.reshape(arr.shape[0], -1)
-    return {
-        f"{name}_" + "_".join(map(str, idx)): flat[:, j]
-        for j, idx in enumerate(np.ndindex(*arr.shape[1:]))
-    }
-
-
-class _TickLog:
-    """Each batch row's decision records so far, in per-key buffers (W, capacity, ...): a decision
-    writes its fresh rows with one assignment per key, a finished run's ticks are a slice."""
-
-    def __init__(self, rows: int, capacity: int = 512):
-        self.rows, self.capacity = rows, capacity
-        self.n = np.zeros(rows, np.int64)  # ticks logged per row
-        self.buffers: dict[str, np.ndarray] = {}
-
-    def append(self, record: dict[str, np.ndarray], fresh: np.ndarray) -> None:
-        """Log `record` (each value (G, ...), its first len(fresh) entries the rows `fresh`)."""
-        at = self.n[fresh]
-        if at.size and at.max() >= self.capacity:
-            self.capacity *= 2
-            self.buffers = {k: _grown(b, self.capacity) for k, b in self.buffers.items()}
-        for key, value in record.items():
-            buf = self.buffers.get(key)
-            if buf is None:
-                value = np.asarray(value)
-                buf = np.zeros((self.rows, self.capacity, *value.shape[1:]), value.dtype)
-                self.buffers[key] = buf
-            buf[fresh, at] = value[: fresh.size]
-        self.n[fresh] += 1
-
-    def take(self, row: int) -> dict[str, np.ndarray]:
-        """The row's ticks (T, ...) per key; the row starts empty again."""
-        n, self.n[row] = int(self.n[row]), 0
-        return {k: b[row, :n].copy() for k, b in self.buffers.items()}
-
-
-def _grown(buf: np.ndarray, capacity: int) -> np.ndarray:
-    out = np.zeros((buf.shape[0], capacity, *buf.shape[2:]), buf.dtype)
-    out[:, : buf.shape[1]] = buf
-    return out
-
-
-def _run_columns(logged: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """One run's ticks (T, ...) per key as columns (T,): `<key>_ns` / `<key>_ew` for the per
-    direction measurements, `_columns` for the rest."""
-    out: dict[str, np.ndarray] = {}
-    if not len(logged.get("tick", ())):
-        return out
-    for key, arr in logged.items():
-        if key in ("count", "heavy", "bus", "idle", "co2", "observed"):
-            out[f"{key}_ns"], out[f"{key}_ew"] = arr[:, 0], arr[:, 1]
-        else:
-            out.update(_columns(key, arr))
-    return out
-
-
-def _output(
-    seed: int, summary: RunSummary | RunFailure, logged: dict[str, np.ndarray]
-) -> RunOutput:
-    ticks = _run_columns(logged)
-    metrics: dict[str, float] = {}
-    if not summary.failed and len(ticks.get("tick", ())):
-        metrics = run_metrics(
-            idle=np.stack([ticks["idle_ns"], ticks["idle_ew"]], axis=1),
-            co2=np.stack([ticks["co2_ns"], ticks["co2_ew"]], axis=1),
-            bus=np.stack([ticks["bus_ns"], ticks["bus_ew"]], axis=1),
-            phase=ticks["phase"],
-        )
-    return RunOutput(int(seed), summary, metrics, ticks)
 
 
 def stream_runs(
@@ -187,29 +97,26 @@ def stream_runs(
     own ticks, so the outputs are the same either way.
     """
     w = pool.workers
-    light = dict(
-        initial_phase=int(pool.scenario.signal.action_phases[controller.initial_action]),
-        initial_duration=controller.initial_duration,
-    )
-    feeder = RowFeeder(pool, seeds, **light)
+    wiring = wiring_for(pool, controller, params, sensor)
+    feeder = RowFeeder(pool, seeds, **wiring.start)
     if not seeds:
         return
     owner = feeder.owner
-    fresh_state = jax.vmap(lambda _: controller.init(params))(jnp.arange(w))
+    fresh_state = jax.vmap(lambda _: wiring.init(params))(jnp.arange(w))
     state = fresh_state
     pad = feeder.first[-1]
     roots_of = np.asarray([s if s is not None else pad for s in owner], dtype=np.uint32)
     roots = _root_keys(roots_of)
-    decide = _decide_fn(controller, sensor)
-    batch = pool.start(feeder.first, batch_size=w, **light)
-    logged = np.full(w, controller.initial_action, dtype=np.int32)
-    log = _TickLog(w)
-    table = np.asarray(PHASE_OF_ACTION, np.int32)
+    decide = _decide_fn(wiring)
+    batch = pool.start(feeder.first, batch_size=w, **wiring.start)
+    logged = np.broadcast_to(wiring.initial_logged, (w, *np.shape(wiring.initial_logged))).copy()
+    log = TickLog(w)
     sizes = _decision_sizes(w, min_ready)
     while True:
         ended, launched = feeder.turn_over(batch)
         for r, seed, summary, _ in ended:
-            yield _output(seed, summary, log.take(r))
+            metrics, ticks = wiring.output(seed, summary, log.take(r))
+            yield RunOutput(int(seed), summary, metrics, ticks)
         if feeder.finished:
             return
         if launched:  # the new runs' rows start from the controller's initial state
@@ -218,36 +125,24 @@ def stream_runs(
             state = _reset_rows(reset, fresh_state, state)
             roots_of[reset] = [owner[r] for r in launched]
             roots = _root_keys(roots_of)
-            logged[reset] = controller.initial_action
+            logged[reset] = wiring.initial_logged
         fresh = np.flatnonzero(batch.valid)
-        phases = np.full(w, -1, dtype=np.int32)
+        commands = wiring.no_commands(w)
         if fresh.size:
             # decide the fresh rows only, padded with other rows (masked) to a compiled size
             g = next(s for s in sizes if s >= fresh.size)
             rows = np.concatenate([fresh, np.flatnonzero(~batch.valid)[: g - fresh.size]])
             valid = np.arange(g) < fresh.size
-            sub = TickBatch(*(a[rows] for a in batch))
+            sub = type(batch)(*(a[rows] for a in batch))
             state, action, trace, obs = decide(
-                params, state, measurement_of(sub), roots, sub.tick, rows, valid
+                params, state, wiring.measure(sub), roots, sub.tick, rows, valid
             )
-            action, trace, observed = jax.device_get((action, trace, obs.count))
+            action, trace, obs = jax.device_get((action, trace, obs))
             action = action.astype(np.int32)
-            if controller.light_policy == "every_tick":
-                set_mask = valid
-            else:
-                set_mask = valid & (action != logged[rows])
+            commands[rows], set_mask = wiring.commands(action, valid, logged[rows])
             logged[fresh] = action[: fresh.size]
-            record = {f: getattr(sub, f) for f in ("tick", *TICK_FIELDS)}
-            record.update(
-                observed=observed,
-                action=action,
-                phase=table[action],  # SPEC 6.2 codes
-                light_set=set_mask,
-            )
-            record.update({f"trace_{k}": v for k, v in trace._asdict().items()})
-            log.append(record, fresh)
-            phases[rows] = action_phases(pool.scenario, action, set_mask)
-        batch = pool.tick(phases, min_ready=min_ready)
+            log.append(wiring.record(sub, action, trace, obs, set_mask), fresh)
+        batch = pool.tick(commands, min_ready=min_ready)
 
 
 def _decision_sizes(w: int, min_ready: int | None) -> list[int]:
