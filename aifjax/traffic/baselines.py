@@ -98,6 +98,13 @@ def rule_scores(params: RuleNetParams, obs: LaneObs) -> Array:
     return served @ obs.count + params.rule.bus_bonus * (served @ obs.bus) + params.plan.main
 
 
+def rule_net_params(plans: PhasePlan) -> RuleNetParams:
+    """SPEC 5's thresholds for every light of a map (leading L, like the plans)."""
+    lights = plans.valid.shape[0]
+    rule = jax.tree.map(lambda x: jnp.full((lights,), x), RuleBasedParams())
+    return RuleNetParams(plan=plans, rule=rule)
+
+
 def make_rule_based_net() -> Controller:
     def init(params: RuleNetParams) -> RuleNetState:
         return RuleNetState(

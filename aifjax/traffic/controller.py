@@ -55,6 +55,7 @@ class Controller:
     initial_duration: float | None = None  # s left on the initial green; None: SUMO's program
     x64: bool = False  # needs jax_enable_x64 (float64 decisions)
     sensor: str = "paper"  # the sensor channel it reads: SPEC 3's noisy counts
+    detection_m: float = 200.0  # on networks: lanes are observed up to this far from the stop line
 
     def __post_init__(self) -> None:
         if self.light_policy not in ("every_tick", "on_switch", "program"):

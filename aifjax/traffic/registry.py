@@ -3,8 +3,13 @@
 What is particular to a controller lives in its `Registration`, never in an ``if name == ...``
 elsewhere: its constructor, where its params come from (a model file, a checkpoint, constants),
 which model-file settings become its options, how the bridge drives its light, how long the
-initial green lasts, whether it needs float64, and which sensor channel it reads. Adding a
-controller is one module with a constructor and one `register(Registration(...))`.
+initial green lasts, whether it needs float64, which sensor channel it reads, and on networks its
+per-light constructor, its params built from the map's phase plan and its detection distance.
+Adding a controller is one module with a constructor and one `register(Registration(...))`.
+
+A name may have a junction version (the paper's two-phase intersection: ``constructor``), a network
+version (one light of any map: ``network``), or both (`rule_based`); ``make(name, plans=...)``
+builds the network version for a map's `PhasePlan`.
 """
 
 from __future__ import annotations
@@ -36,8 +41,8 @@ class Registration:
     """Everything the driver, the sweep and the loaders need to know about one controller."""
 
     name: str
-    constructor: str  # "module:function" taking keyword options, returning a Controller
-    params: ParamsSource
+    constructor: str | None  # "module:function" taking keyword options, returning a Controller
+    params: ParamsSource = "defaults"
     light_policy: LightPolicy = "every_tick"
     initial_duration: float | None = None  # s left on the initial green; None: SUMO's program
     x64: bool = False  # decides in float64: `make` refuses it unless jax_enable_x64 is on
@@ -46,6 +51,11 @@ class Registration:
     model_options: Callable[[ModelSpec], dict[str, Any]] | None = None
     # Checkpoint path relative to the repository, {scenario} = the disturbance set's number.
     checkpoint: str | None = None
+    # Networks: the per-light constructor, and "module:function" building its params from the
+    # map's PhasePlan (L, ...) (default: the plan itself); lanes observed up to detection_m.
+    network: str | None = None
+    network_params: str | None = None
+    detection_m: float = 200.0
 
 
 _REGISTRY: dict[str, Registration] = {}
@@ -59,6 +69,8 @@ def register(registration: Registration) -> None:
         raise ValueError(f"{registration.name}: params must be model, checkpoint or defaults")
     if registration.params == "checkpoint" and registration.checkpoint is None:
         raise ValueError(f"{registration.name}: a checkpoint controller needs a checkpoint path")
+    if registration.constructor is None and registration.network is None:
+        raise ValueError(f"{registration.name}: needs a junction or a network constructor")
     _REGISTRY[registration.name] = registration
 
 
@@ -116,16 +128,23 @@ def make(
     model: str | Path | None = None,
     checkpoint: str | Path | None = None,
     scenario: int | None = None,
+    plans: Any = None,
     **options: Any,
 ) -> tuple[Controller, Any]:
     """Builds the controller ``name`` and its params.
 
+    ``plans``: a map's `aifjax.traffic.network.PhasePlan` (L, ...): the network version, deciding
+    one light, with params for every light (leading L).
     ``model``: the model TOML for controllers whose params are a `TrafficModel` (default
     configs/models/paper.toml; its mode settings become options, which ``options`` override).
     ``checkpoint`` or ``scenario``: the checkpoint of a trained controller (default: its
     registration's path for ``scenario``). A missing file is a FileNotFoundError naming it.
     """
     reg = registration(name)
+    if plans is not None:
+        return _make_network(reg, plans, options)
+    if reg.constructor is None:
+        raise ValueError(f"controller {name!r} decides network lights: give the map's plans")
     if reg.x64 and not jax.config.jax_enable_x64:
         raise ValueError(
             f"controller {name!r} decides in float64: enable it first with "
@@ -143,18 +162,31 @@ def make(
     else:
         params = _import(reg.constructor.partition(":")[0] + ":default_params")()
     controller = _import(reg.constructor)(**options)
+    return _stamped(controller, reg), params
+
+
+def _make_network(reg: Registration, plans: Any, options: dict[str, Any]) -> tuple[Controller, Any]:
+    if reg.network is None:
+        raise ValueError(f"controller {reg.name!r} has no network version (junction only)")
+    controller = _import(reg.network)(**options)
+    params = _import(reg.network_params)(plans) if reg.network_params else plans
+    return _stamped(controller, reg), params
+
+
+def _stamped(controller: Any, reg: Registration) -> Controller:
+    """The constructor's Controller with the registration's facts."""
     if not isinstance(controller, Controller):
         kind = type(controller).__name__
-        raise TypeError(f"constructor of {name!r} returned {kind}, not Controller")
-    controller = dataclasses.replace(
+        raise TypeError(f"constructor of {reg.name!r} returned {kind}, not Controller")
+    return dataclasses.replace(
         controller,
         name=reg.name,
         light_policy=reg.light_policy,
         initial_duration=reg.initial_duration,
         x64=reg.x64,
         sensor=reg.sensor,
+        detection_m=reg.detection_m,
     )
-    return controller, params
 
 
 def _reference_options(spec: ModelSpec) -> dict[str, Any]:
@@ -175,10 +207,18 @@ def _builtin() -> Mapping[str, Registration]:
     # SPEC 5: the published rule-based runner starts the EW green with 10 s left; the others set
     # the phase and leave SUMO's 42 s duration.
     rule = dict(constructor="aifjax.traffic.rule_based:make_rule_based", params="defaults")
+    net = "aifjax.traffic.baselines"
     return {
         r.name: r
         for r in (
-            Registration("rule_based", **rule, light_policy="on_switch", initial_duration=10.0),
+            Registration(
+                "rule_based",
+                **rule,
+                light_policy="on_switch",
+                initial_duration=10.0,
+                network=f"{net}:make_rule_based_net",
+                network_params=f"{net}:rule_net_params",
+            ),
             Registration("rule_based_fixed", **rule, initial_duration=10.0),
             Registration(
                 "aif_reference",
@@ -196,6 +236,13 @@ def _builtin() -> Mapping[str, Registration]:
                 "checkpoint",
                 checkpoint="checkpoints/dqn/dqn_S{scenario}.ckpt",
             ),
+            # RESCO's baselines (RESCO.md 6) with their detection distances (RESCO.md 4.2)
+            Registration(
+                "fixed_time", None, light_policy="program", network=f"{net}:make_fixed_time"
+            ),
+            Registration("max_pressure", None, network=f"{net}:make_max_pressure"),
+            Registration("greedy", None, network=f"{net}:make_greedy", detection_m=50.0),
+            Registration("random", None, network=f"{net}:make_random", detection_m=1.0),
         )
     }
 

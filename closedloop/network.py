@@ -1,0 +1,125 @@
+"""The driver's wiring for a network: per-light lane measurements, the per-lane sensor channel,
+every light of a simulation decided in one vmapped step, actions back per light, RESCO's metrics.
+
+Keys: a decision's sensor and controller keys (`tick_keys(root, tick)`) are split once per light
+in light order, so light l of every controller sees the same noise for the same seed and traffic.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import numpy as np
+
+from aifjax.traffic.controller import Controller
+from aifjax.traffic.lane_sensor import observe_lanes
+from aifjax.traffic.network import LaneObs
+from aifjax.traffic.sensor import SensorConfig, tick_keys
+from closedloop.ticklog import columns
+from sumo_bridge import RunFailure, RunSummary, SumoPool
+
+# RESCO's trip-level metrics (sumo_bridge.delay) as the run's metrics.
+TRIP_METRICS = ("delay_mean", "trip_time_mean", "waiting_time_mean", "throughput")
+TICK_FIELDS = ("tick", "time", "weather", "pending")
+
+
+class NetMeasure(NamedTuple):
+    """What the jitted decision reads of one simulation's tick (leading G rows when batched)."""
+
+    obs: LaneObs  # (L, ...) per light
+    heavy: Any  # (L, N) buses + trucks per lane (occlusion)
+    weather: Any  # () bool
+
+
+class NetworkWiring:
+    """L lights of one map; the controller decides one light, vmapped over the lights."""
+
+    def __init__(self, pool: SumoPool, controller: Controller, params: Any, sensor: SensorConfig):
+        self.pool, self.controller, self.sensor = pool, controller, sensor
+        self.lights = len(pool.plans)
+        self.noise = bool(getattr(pool.scenario.disturbances, "noise", True))
+        self.key = ("network", controller, sensor, self.noise, self.lights)
+        self.start = dict(light_policy=controller.light_policy, detection_m=controller.detection_m)
+        self.initial_logged = np.zeros(self.lights, np.int32)
+
+    def init(self, params: Any) -> Any:
+        return jax.vmap(self.controller.init)(params)
+
+    def one(self, params, state, meas: NetMeasure, root, tick):
+        """Every light of one simulation: per-lane sensor draws, then the controller's step."""
+        sensor_key, controller_key = tick_keys(root, tick)
+        sensor_keys = jax.random.split(sensor_key, self.lights)
+        controller_keys = jax.random.split(controller_key, self.lights)
+
+        def observe(key, obs, heavy):
+            return observe_lanes(key, obs, heavy, meas.weather, self.sensor, self.noise)
+
+        obs = jax.vmap(observe)(sensor_keys, meas.obs, meas.heavy)
+        new, action, trace = jax.vmap(self.controller.step)(controller_keys, params, state, obs)
+        return new, action, trace, obs.count.sum(axis=-1)
+
+    def measure(self, sub) -> NetMeasure:
+        obs = LaneObs(
+            phase=sub.phase,
+            count=sub.count,
+            queue=sub.queue,
+            approach=sub.approach,
+            wait=sub.wait,
+            speed=sub.speed,
+            bus=sub.bus,
+            out_queue=sub.out_queue,
+        )
+        return NetMeasure(obs=obs, heavy=sub.heavy, weather=sub.weather)
+
+    def no_commands(self, rows: int) -> np.ndarray:
+        return np.full((rows, self.lights), -1, dtype=np.int32)
+
+    def commands(self, action: np.ndarray, valid: np.ndarray, logged: np.ndarray):
+        """(the green per row and light, -1 = keep; which lights are set)."""
+        policy = self.controller.light_policy
+        if policy == "program":  # the network's own programs run
+            set_mask = np.zeros_like(action, bool)
+        elif policy == "every_tick":
+            set_mask = np.broadcast_to(valid[:, None], action.shape)
+        else:
+            set_mask = valid[:, None] & (action != logged)
+        return np.where(set_mask, action, -1).astype(np.int32), set_mask
+
+    def record(self, sub, action, trace, observed, set_mask) -> dict[str, np.ndarray]:
+        record = {f: getattr(sub, f) for f in TICK_FIELDS}
+        record.update(
+            action=action,
+            phase=sub.phase,
+            light_set=set_mask,
+            observed=observed,
+            queue=sub.queue.sum(axis=-1),
+            idle=sub.idle.sum(axis=(1, 2)),
+            co2=sub.co2.sum(axis=(1, 2)),
+        )
+        record.update({f"trace_{k}": v for k, v in trace._asdict().items()})
+        return record
+
+    def output(
+        self, seed: int, summary: RunSummary | RunFailure, logged: dict[str, np.ndarray]
+    ) -> tuple[dict[str, float], dict[str, np.ndarray]]:
+        """(per-run metrics, tick columns): RESCO's trip metrics, switches summed over lights
+        (changes of the green shown between decisions), the paper-style idle and CO2 summed over
+        the lights' lanes, the number of lights and of decisions."""
+        ticks: dict[str, np.ndarray] = {}
+        for key, arr in logged.items():
+            ticks.update(columns(key, arr))
+        metrics: dict[str, float] = {}
+        n = len(logged.get("tick", ()))
+        if summary.failed or not n:
+            return metrics, ticks
+        metrics = {k: float(summary.truth[k]) for k in TRIP_METRICS if k in summary.truth}
+        phase = logged["phase"]  # (T, L)
+        metrics.update(
+            switches=int(np.count_nonzero(np.diff(phase, axis=0))),
+            cum_idle=float(logged["idle"].sum()),
+            cum_co2=float(logged["co2"].sum()),
+            n_lights=self.lights,
+            n_ticks=n,
+        )
+        return metrics, ticks
