@@ -1,7 +1,8 @@
 """The evaluation end to end: scenarios x controllers x seeds, report and figures.
 
-    python -m benchmarks.sweep [--config PATH] [--scenarios 1 2 ...] [--controllers NAME ...]
-        [--seeds A-B] [--workers W] [--out DIR] [--executor local|ray] [--net PATH --routes PATH]
+    python -m benchmarks.sweep [--config PATH] [--maps NAME ...] [--scenarios 0 1 ...]
+        [--controllers NAME ...] [--seeds A-B] [--workers W] [--out DIR] [--executor local|ray]
+        [--net PATH --routes PATH [--signals PATH]]
 
 Runs are written as they finish; rerunning the same command skips them, so an interrupted sweep
 (Ctrl-C or SIGTERM) resumes. Configuration errors exit 2 before any simulation starts.
@@ -24,7 +25,8 @@ from closedloop.protocol import SWEEP_DIR, SweepConfig, SweepConfigError, load_s
 def parse_args(argv: Sequence[str] | None) -> tuple[SweepConfig, argparse.Namespace]:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default=str(SWEEP_DIR / "quick.toml"), help="sweep TOML")
-    ap.add_argument("--scenarios", nargs="+", type=int, help="disturbance sets, from 1-4")
+    ap.add_argument("--maps", nargs="+", help="network maps (configs/scenarios/resco/)")
+    ap.add_argument("--scenarios", nargs="+", type=int, help="S0 (clean, maps only) to S4")
     ap.add_argument("--controllers", nargs="+", help="registered controller names")
     ap.add_argument("--seeds", help="inclusive range A-B (or one seed)")
     ap.add_argument("--workers", type=int, help="SUMO worker processes")
@@ -33,11 +35,14 @@ def parse_args(argv: Sequence[str] | None) -> tuple[SweepConfig, argparse.Namesp
     ap.add_argument("--executor", choices=("local", "ray"), default="local")
     ap.add_argument("--net", help="user-provided .net.xml (with --routes)")
     ap.add_argument("--routes", help="user-provided .rou.xml (with --net)")
+    ap.add_argument("--signals", help="a user network's signal protocol TOML (with --net)")
     ap.add_argument("--no-report", action="store_true", help="skip report.md and figures")
     ap.add_argument("--no-timing", action="store_true", help="skip the bare-SUMO timing sample")
     args = ap.parse_args(argv)
     cfg = load_sweep(args.config)
     changes: dict[str, Any] = {}
+    if args.maps is not None:
+        changes["maps"] = tuple(args.maps)
     if args.scenarios is not None:
         changes["scenarios"] = tuple(args.scenarios)
     if args.controllers is not None:
@@ -51,6 +56,8 @@ def parse_args(argv: Sequence[str] | None) -> tuple[SweepConfig, argparse.Namesp
         changes["min_ready"] = args.min_ready
     if args.net is not None or args.routes is not None:
         changes["net_file"], changes["route_file"] = args.net, args.routes
+    if args.signals is not None:
+        changes["signals_file"] = args.signals
     try:
         return cfg.replace(**changes), args
     except SweepConfigError as err:  # name the flags, not the merged table

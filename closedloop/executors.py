@@ -17,13 +17,15 @@ import numpy as np
 from closedloop.driver import sensor_for, stream_runs
 from closedloop.protocol import SweepConfig
 from closedloop.records import Record, run_records
-from closedloop.setup import Job, controller_setup, scenario_for
+from closedloop.setup import Cell, Job, controller_setup, maps_of, scenario_for
 from sumo_bridge import SumoPool
 
 Sink = Callable[[list[Record]], None]
 
 
-def _network(cfg: SweepConfig) -> str:
+def _network(cfg: SweepConfig, job: Job) -> str:
+    if job.map:
+        return job.map
     return cfg.network if cfg.net_file is None else "user"
 
 
@@ -32,56 +34,55 @@ def iter_job(cfg: SweepConfig, job: Job, h: str, pool: SumoPool) -> Iterator[lis
     each run's records as soon as it is finished."""
     # The sensor's draws and the AIF decisions are defined in float64 (SPEC 3, 6.2).
     jax.config.update("jax_enable_x64", True)
-    controller, params, _ = controller_setup(cfg, job.controller, job.scenario)
+    controller, params, _ = controller_setup(cfg, job.controller, job.scenario, job.map)
     ready = min(cfg.min_ready, pool.workers) or None
     runs = stream_runs(
         pool, controller, params, job.seeds, sensor_for(pool.scenario), min_ready=ready
     )
     for out in runs:
-        yield run_records(job.scenario, job.controller, h, _network(cfg), [out])
+        yield run_records(job.scenario, job.controller, h, _network(cfg, job), [out], job.map)
 
 
 def run_job(cfg: SweepConfig, job: Job, h: str) -> list[Record]:
     """One job in a fresh pool of cfg.workers workers (a Ray task); returns all its records."""
-    scenario = scenario_for(cfg, job.scenario)
+    scenario = scenario_for(cfg, job.scenario, job.map)
     with SumoPool(scenario, workers=cfg.workers, max_time=cfg.max_time) as pool:
         return [rec for batch in iter_job(cfg, job, h, pool) for rec in batch]
 
 
 def merged(jobs: Sequence[Job]) -> list[Job]:
-    """Consecutive chunks of one (scenario, controller) as one job: one stream fills every row."""
+    """Consecutive chunks of one cell as one job: one stream fills every row."""
     out: list[Job] = []
     for job in jobs:
-        if out and (out[-1].scenario, out[-1].controller) == (job.scenario, job.controller):
-            out[-1] = Job(job.scenario, job.controller, out[-1].seeds + job.seeds)
+        if out and out[-1].cell == job.cell:
+            out[-1] = Job(job.scenario, job.controller, out[-1].seeds + job.seeds, job.map)
         else:
             out.append(job)
     return out
 
 
 def execute_local(
-    cfg: SweepConfig, jobs: Sequence[Job], hashes: dict[tuple[int, str], str], sink: Sink
+    cfg: SweepConfig, jobs: Sequence[Job], hashes: dict[Cell, str], sink: Sink
 ) -> None:
     """Every job in one pool of cfg.workers workers (its scenario switched between jobs)."""
     pool: SumoPool | None = None
-    number: int | None = None
+    where: tuple[str, int] | None = None
     try:
         for job in merged(jobs):
+            scenario = scenario_for(cfg, job.scenario, job.map)
             if pool is None:
-                pool = SumoPool(scenario_for(cfg, job.scenario), cfg.workers, max_time=cfg.max_time)
-            elif job.scenario != number:
-                pool.set_scenario(scenario_for(cfg, job.scenario))
-            number = job.scenario
-            for records in iter_job(cfg, job, hashes[(job.scenario, job.controller)], pool):
+                pool = SumoPool(scenario, cfg.workers, max_time=cfg.max_time)
+            elif (job.map, job.scenario) != where:
+                pool.set_scenario(scenario)
+            where = (job.map, job.scenario)
+            for records in iter_job(cfg, job, hashes[job.cell], pool):
                 sink(records)
     finally:
         if pool is not None:
             pool.close()
 
 
-def execute_ray(
-    cfg: SweepConfig, jobs: Sequence[Job], hashes: dict[tuple[int, str], str], sink: Sink
-) -> None:
+def execute_ray(cfg: SweepConfig, jobs: Sequence[Job], hashes: dict[Cell, str], sink: Sink) -> None:
     """Each job a Ray task running the same driver in a pool of one SUMO worker; Ray spreads the
     tasks over the cluster's CPUs. Uses the cluster the caller connected to (`ray.init(address)`),
     else starts a local one with one CPU per simulation that can step at once."""
@@ -93,9 +94,7 @@ def execute_ray(
     try:
         task_cfg = cfg.replace(workers=1, min_ready=0)
         remote = ray.remote(num_cpus=1, max_retries=0)(run_job)
-        pending = [
-            remote.remote(task_cfg, job, hashes[(job.scenario, job.controller)]) for job in jobs
-        ]
+        pending = [remote.remote(task_cfg, job, hashes[job.cell]) for job in jobs]
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
             for ref in ready:
@@ -124,8 +123,8 @@ def bare_sumo_estimate(cfg: SweepConfig, runs: int, per_worker: int = 2) -> floa
 
     p = parallelism(cfg)
     per_run = []
-    for number in cfg.scenarios:
-        with SumoPool(scenario_for(cfg, number), workers=p) as pool:
+    for map_name, number in ((m, n) for m in maps_of(cfg) for n in cfg.scenarios):
+        with SumoPool(scenario_for(cfg, number, map_name), workers=p) as pool:
             seeds = list(cfg.seeds[: p * per_worker])
             bare_runs(pool, seeds[:p])  # warm start: files cached, every worker up
             t0 = time.perf_counter()

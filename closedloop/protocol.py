@@ -14,10 +14,10 @@ import msgspec
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SWEEP_DIR = REPO_ROOT / "configs" / "sweeps"
-SCENARIO_NUMBERS = (1, 2, 3, 4)
+SCENARIO_NUMBERS = (0, 1, 2, 3, 4)  # S0: clean detectors, no disturbance (RESCO's protocol)
 
 Positive = Annotated[int, msgspec.Meta(ge=1)]
-ScenarioNumber = Annotated[int, msgspec.Meta(ge=1, le=4)]
+ScenarioNumber = Annotated[int, msgspec.Meta(ge=0, le=4)]
 
 
 class SweepConfigError(ValueError):
@@ -26,16 +26,21 @@ class SweepConfigError(ValueError):
 
 class SweepConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     name: str
-    network: str  # scenario name in configs/scenarios/ or a path to a scenario TOML
-    scenarios: Annotated[tuple[ScenarioNumber, ...], msgspec.Meta(min_length=1)]  # S1-S4
+    scenarios: Annotated[tuple[ScenarioNumber, ...], msgspec.Meta(min_length=1)]  # S0-S4
     controllers: Annotated[tuple[str, ...], msgspec.Meta(min_length=1)]
     seeds: tuple[int, ...]  # in the TOML: "A-B" (inclusive), one integer or a list
     workers: Positive
     chunk: Positive  # seeds per job (a Ray task); runs are written one by one as they end
-    model: str  # AIF model TOML
-    dqn_checkpoints: str  # folder with one checkpoint per scenario, dqn_S<N>.ckpt
+    # The paper's junction: a scenario name in configs/scenarios/ or a path to a scenario TOML.
+    network: str = "paper"
+    # Network maps instead (names in configs/scenarios/resco/, or scenario paths); when given,
+    # `network` is not used and every map runs every scenario, controller and seed.
+    maps: tuple[str, ...] = ()
+    model: str = "configs/models/paper.toml"  # AIF model TOML
+    dqn_checkpoints: str = "checkpoints/dqn"  # one checkpoint per scenario, dqn_S<N>.ckpt
     net_file: str | None = None  # user-provided network (--net), with routes
     route_file: str | None = None
+    signals_file: str | None = None  # a user network's signal protocol (--signals)
     # A guard, not part of the protocol: runs end when the network is empty (about 3,650 s); a
     # policy that gridlocks the junction (no teleports) is cut here and marked truncated.
     max_time: Annotated[float, msgspec.Meta(gt=0)] = 4000.0
@@ -45,9 +50,7 @@ class SweepConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
     def __post_init__(self) -> None:
         if self.min_ready > self.workers:
-            raise ValueError(
-                f"min_ready ({self.min_ready}) cannot exceed workers ({self.workers})"
-            )
+            raise ValueError(f"min_ready ({self.min_ready}) cannot exceed workers ({self.workers})")
         if (self.net_file is None) != (self.route_file is None):
             raise ValueError("--net and --routes (net_file and route_file) go together")
 

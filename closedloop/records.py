@@ -26,8 +26,10 @@ from closedloop.files import atomic_write
 Record = tuple[str, dict[str, Any], dict[str, np.ndarray] | None]  # (key, row, ticks)
 
 
-def run_key(scenario: int, controller: str, seed: int, config_hash: str) -> str:
-    return f"S{scenario}__{controller}__seed{seed}__{config_hash}"
+def run_key(scenario: int, controller: str, seed: int, config_hash: str, map_name: str = "") -> str:
+    """A run's file name: (map,) scenario, controller, seed and config hash."""
+    prefix = f"{map_name}__" if map_name else ""
+    return f"{prefix}S{scenario}__{controller}__seed{seed}__{config_hash}"
 
 
 def _json_safe(value: Any) -> Any:
@@ -84,13 +86,19 @@ class RunStore:
 
 
 def run_records(
-    scenario: int, controller: str, h: str, network: str, outputs: Iterable[RunOutput]
+    scenario: int,
+    controller: str,
+    h: str,
+    network: str,
+    outputs: Iterable[RunOutput],
+    map_name: str = "",
 ) -> list[Record]:
     """Each finished run's key, its row of runs.parquet and its tick columns (None if failed)."""
     records = []
     for out in outputs:
         s = out.summary
         row: dict[str, Any] = {
+            "map": map_name,
             "scenario": scenario,
             "controller": controller,
             "seed": out.seed,
@@ -111,10 +119,11 @@ def run_records(
         if out.ticks:
             n = len(out.ticks["tick"])
             ticks = {
+                "map": np.full(n, map_name, object),
                 "scenario": np.full(n, scenario, np.int64),
                 "controller": np.full(n, controller, object),
                 "seed": np.full(n, out.seed, np.int64),
                 **out.ticks,
             }
-        records.append((run_key(scenario, controller, out.seed, h), row, ticks))
+        records.append((run_key(scenario, controller, out.seed, h, map_name), row, ticks))
     return records

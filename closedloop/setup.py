@@ -1,9 +1,10 @@
 """A protocol's scenarios and controllers, resolved and hashed before any simulation starts.
 
-Each (scenario, controller) of a sweep gets a config hash of everything its runs depend on: the
-network, signal, demand, disturbances and simulation options, the SUMO version, a user network's
-file contents, the run cut-off, and the controller's name, options and source files (model file or
-checkpoint). A run's key carries it, so a rerun skips exactly the runs already done.
+A sweep cell is (map, scenario number, controller): the map is "" for the protocol's junction
+network (the paper's), else a network scenario. Each cell gets a config hash of everything its runs
+depend on: the network, signals, demand, disturbances and simulation options, the SUMO version, the
+network files' contents, the run cut-off, and the controller's name, options and source files
+(model file or checkpoint). A run's key carries it, so a rerun skips exactly the runs already done.
 """
 
 from __future__ import annotations
@@ -17,26 +18,55 @@ from typing import Any
 
 from aifjax.traffic import registry
 from aifjax.traffic.controller import Controller
+from aifjax.traffic.network import plan_arrays
 from closedloop.files import config_hash
 from closedloop.protocol import REPO_ROOT, SweepConfig, SweepConfigError, resolve_path
 from closedloop.records import run_key
 from sumo_bridge import Scenario, load_scenario, sumo_version
 from sumo_bridge.scenario import NetworkFiles, parse_scenario
 
-USER_SCENARIO = REPO_ROOT / "configs" / "scenarios" / "reference.toml"
+SCENARIO_DIR = REPO_ROOT / "configs" / "scenarios"
+USER_SCENARIO = SCENARIO_DIR / "reference.toml"
+MAP_DIR = SCENARIO_DIR / "resco"
+USER_MAP = "user"  # the map name of --net/--routes on a network protocol
+
+Cell = tuple[str, int, str]  # (map, scenario number, controller)
 
 
 @dataclass(frozen=True)
 class Job:
-    """A chunk of seeds of one (scenario, controller): a Ray task (locally, a stream)."""
+    """A chunk of seeds of one cell: a Ray task (locally, a stream)."""
 
     scenario: int
     controller: str
     seeds: tuple[int, ...]
+    map: str = ""
+
+    @property
+    def cell(self) -> Cell:
+        return (self.map, self.scenario, self.controller)
 
 
-def scenario_for(cfg: SweepConfig, number: int) -> Scenario:
-    """The sweep's network with the disturbances of S<number>."""
+def maps_of(cfg: SweepConfig) -> tuple[str, ...]:
+    """The protocol's maps ("" = its junction network; "user" = --net/--routes as a network)."""
+    if cfg.net_file is not None and (cfg.maps or cfg.signals_file):
+        return (USER_MAP,)
+    return cfg.maps or ("",)
+
+
+def _map_scenario(cfg: SweepConfig, name: str) -> Scenario:
+    if name == USER_MAP:
+        from sumo_bridge import user_network  # the user's files with a derived signal protocol
+
+        return user_network(cfg.net_file, cfg.route_file, cfg.signals_file)
+    path = MAP_DIR / f"{name}.toml"
+    return load_scenario(path if path.is_file() else name)
+
+
+def scenario_for(cfg: SweepConfig, number: int, map_name: str = "") -> Scenario:
+    """The cell's scenario: its network with the disturbances of S<number>."""
+    if map_name:
+        return _map_scenario(cfg, map_name).with_disturbances(f"S{number}")
     if cfg.net_file is None:
         return load_scenario(cfg.network, f"S{number}")
     # The user's files with the paper scenario's direction mapping, signal and disturbances.
@@ -73,8 +103,22 @@ def _made(name: str, files: tuple[tuple[str, Any], ...]) -> tuple[Controller, An
     return controller, params, config_hash(name, facts, contents)
 
 
-def controller_setup(cfg: SweepConfig, name: str, number: int) -> tuple[Controller, Any, str]:
-    """(controller, params, hash of what determines them) of ``name`` in scenario S<number>."""
+@functools.cache
+def _made_network(name: str, scenario: Scenario) -> tuple[Controller, Any, str]:
+    """The network version of ``name`` for the scenario's lights (params from its plans)."""
+    from sumo_bridge import signal_plans
+
+    controller, params = registry.make(name, plans=plan_arrays(signal_plans(scenario)))
+    facts = {k: v for k, v in asdict(registry.registration(name)).items() if not callable(v)}
+    return controller, params, config_hash(name, facts)
+
+
+def controller_setup(
+    cfg: SweepConfig, name: str, number: int, map_name: str = ""
+) -> tuple[Controller, Any, str]:
+    """(controller, params, hash of what determines them) of ``name`` in the cell."""
+    if map_name:
+        return _made_network(name, _map_scenario(cfg, map_name))
     args = _make_args(cfg, name, number)
     checkpoint = args.get("checkpoint")
     if checkpoint is not None and not Path(checkpoint).is_file():
@@ -101,32 +145,42 @@ def scenario_hash(scenario: Scenario, max_time: float) -> str:
     )
 
 
-def validate(cfg: SweepConfig) -> dict[tuple[int, str], str]:
-    """Checks the whole sweep; returns the config hash of each (scenario, controller)."""
+def cells(cfg: SweepConfig) -> list[Cell]:
+    return [(m, n, c) for m in maps_of(cfg) for n in cfg.scenarios for c in cfg.controllers]
+
+
+def validate(cfg: SweepConfig) -> dict[Cell, str]:
+    """Checks the whole sweep; returns the config hash of each cell."""
     known = registry.names()
     unknown = [c for c in cfg.controllers if c not in known]
     if unknown:
         raise SweepConfigError(f"unknown controller(s) {unknown}; known: {', '.join(known)}")
-    for p in (cfg.net_file, cfg.route_file):
+    for p in (cfg.net_file, cfg.route_file, cfg.signals_file):
         if p is not None and not Path(p).is_file():
             raise SweepConfigError(f"file not found: {p}")
     hashes = {}
-    for number in cfg.scenarios:
-        scenario_key = scenario_hash(scenario_for(cfg, number), cfg.max_time)
-        for name in cfg.controllers:
-            _, _, h = controller_setup(cfg, name, number)
-            hashes[(number, name)] = config_hash(scenario_key, h)
+    for m in maps_of(cfg):
+        for number in cfg.scenarios:
+            if number == 0 and not m:
+                raise SweepConfigError("scenario 0 (clean detectors) is for network maps")
+            scenario_key = scenario_hash(scenario_for(cfg, number, m), cfg.max_time)
+            for name in cfg.controllers:
+                try:
+                    _, _, h = controller_setup(cfg, name, number, m)
+                except ValueError as err:
+                    where = f"map {m}" if m else f"the {cfg.network} junction"
+                    raise SweepConfigError(f"{name} on {where}: {err}") from None
+                hashes[(m, number, name)] = config_hash(scenario_key, h)
     return hashes
 
 
-def plan(cfg: SweepConfig, hashes: dict[tuple[int, str], str], done: set[str]) -> list[Job]:
-    """The jobs still to run: per (scenario, controller), the seeds whose key is not ``done``,
-    in chunks of ``cfg.chunk``."""
+def plan(cfg: SweepConfig, hashes: dict[Cell, str], done: set[str]) -> list[Job]:
+    """The jobs still to run: per cell, the seeds whose key is not ``done``, in chunks of
+    ``cfg.chunk``."""
     jobs = []
-    for number in cfg.scenarios:
-        for name in cfg.controllers:
-            h = hashes[(number, name)]
-            todo = [s for s in cfg.seeds if run_key(number, name, s, h) not in done]
-            for i in range(0, len(todo), cfg.chunk):
-                jobs.append(Job(number, name, tuple(todo[i : i + cfg.chunk])))
+    for m, number, name in cells(cfg):
+        h = hashes[(m, number, name)]
+        todo = [s for s in cfg.seeds if run_key(number, name, s, h, m) not in done]
+        for i in range(0, len(todo), cfg.chunk):
+            jobs.append(Job(number, name, tuple(todo[i : i + cfg.chunk]), m))
     return jobs

@@ -22,7 +22,7 @@ from closedloop.executors import EXECUTORS, bare_sumo_estimate, parallelism
 from closedloop.files import atomic_write
 from closedloop.protocol import REPO_ROOT, SweepConfig
 from closedloop.records import Record, RunStore, run_key
-from closedloop.setup import plan, validate
+from closedloop.setup import Cell, cells, maps_of, plan, validate
 
 COMPILE_CACHE = REPO_ROOT / ".cache" / "jax"
 
@@ -33,7 +33,7 @@ class Prepared:
 
     cfg: SweepConfig
     out: Path
-    hashes: dict[tuple[int, str], str]
+    hashes: dict[Cell, str]
     keys: tuple[str, ...]
     jobs: tuple[Any, ...]
 
@@ -60,10 +60,7 @@ def prepare(cfg: SweepConfig, out: str | Path | None = None) -> Prepared:
     hashes = validate(cfg)
     out = Path(out) if out else REPO_ROOT / "results" / cfg.name
     keys = tuple(
-        run_key(n, c, s, hashes[(n, c)])
-        for n in cfg.scenarios
-        for c in cfg.controllers
-        for s in cfg.seeds
+        run_key(n, c, s, hashes[(m, n, c)], m) for m, n, c in cells(cfg) for s in cfg.seeds
     )
     jobs = tuple(plan(cfg, hashes, RunStore(out).done_keys()))
     return Prepared(cfg, out, hashes, keys, jobs)
@@ -93,7 +90,7 @@ def run(
     wall = time.perf_counter() - t0
     runs = store.load_runs(prep.keys)
     ok = [
-        run_key(r.scenario, r.controller, r.seed, r.config_hash)
+        run_key(r.scenario, r.controller, r.seed, r.config_hash, r.map)
         for r in runs.itertuples()
         if r.status == "ok"
     ]
@@ -115,7 +112,11 @@ def run(
         # parent overlap its decisions with stepping)
         stats["ratio"] = wall / (stats["bare_sumo_s"] / stats["parallel"])
     atomic_write(out / "timing.json", json.dumps(stats, indent=1))
-    if report:
+    if report and maps_of(cfg) != ("",):
+        from closedloop.network_report import write_network_report
+
+        write_network_report(runs, out, cfg)
+    elif report:
         from closedloop.report import write_report
 
         write_report(runs, ticks, out, cfg)
