@@ -26,7 +26,9 @@ EXACT_TICKS = ("action", "phase", "light_set", "observed_ns", "observed_ew")
 
 
 def _load(folder: Path, name: str, key: list[str]) -> pd.DataFrame:
-    return pd.read_parquet(folder / name).sort_values(key).reset_index(drop=True)
+    """The table sorted by its key, without columns that hold no value (another controller's)."""
+    table = pd.read_parquet(folder / name).dropna(axis=1, how="all")
+    return table.sort_values(key).reset_index(drop=True)
 
 
 def _differences(a: pd.DataFrame, b: pd.DataFrame, key: list[str], rtol: float) -> list[str]:

@@ -1,0 +1,83 @@
+"""The cost of one decision call on a network map: every light of R simulations in one jitted call
+(the driver's own decision function: `closedloop.network.NetworkWiring` under `closedloop.driver`),
+per light-decision, beside the same call on a one-light map."""
+
+from __future__ import annotations
+
+import time
+from types import SimpleNamespace
+from typing import Any
+
+import jax
+import numpy as np
+
+from aifjax.traffic import registry
+from aifjax.traffic.network import plan_arrays
+from aifjax.traffic.sensor import SensorConfig
+from closedloop.driver import _decide_fn
+from closedloop.network import NetworkWiring
+
+
+def random_batch(plans, rows: int, seed: int = 0) -> SimpleNamespace:
+    """A plausible NetTickBatch of ``rows`` fresh ticks for the plans' lights (padded shapes)."""
+    rng = np.random.default_rng(seed)
+    lights = len(plans)
+    n = max(len(p.lanes) for p in plans)
+    k = max(max(len(p.out_lanes) for p in plans), 1)
+    queue = rng.integers(0, 8, (rows, lights, n)).astype(np.int32)
+    approach = rng.integers(0, 5, (rows, lights, n)).astype(np.int32)
+    return SimpleNamespace(
+        phase=np.zeros((rows, lights), np.int32),
+        count=queue + approach,
+        queue=queue,
+        approach=approach,
+        wait=queue * 7.0,
+        speed=approach * 8.0,
+        bus=np.zeros((rows, lights, n), np.int32),
+        heavy=np.zeros((rows, lights, n), np.int32),
+        out_queue=rng.integers(0, 8, (rows, lights, k)).astype(np.int32),
+        weather=np.zeros(rows, bool),
+        tick=np.arange(1, rows + 1, dtype=np.int32),
+    )
+
+
+def time_decision(
+    name: str, plans, scenario: Any, rows: int, repeats: int = 50
+) -> dict[str, float]:
+    """Median seconds of one decision call for every light of ``rows`` simulations, its compile
+    time, and the cost per light-decision."""
+    controller, params = registry.make(name, plans=plan_arrays(plans))
+    pool = SimpleNamespace(plans=plans, scenario=scenario)
+    wiring = NetworkWiring(pool, controller, params, SensorConfig())
+    decide = _decide_fn(wiring)
+    batch = random_batch(plans, rows)
+    state = jax.vmap(lambda _: wiring.init(params))(np.arange(rows))
+    roots = jax.vmap(jax.random.key)(np.arange(rows, dtype=np.uint32))
+    args = (params, state, wiring.measure(batch), roots, batch.tick, np.arange(rows),
+            np.ones(rows, bool))  # fmt: skip
+    t0 = time.perf_counter()
+    jax.block_until_ready(decide(*args))
+    compile_s = time.perf_counter() - t0
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(decide(*args))
+        times.append(time.perf_counter() - t0)
+    call = float(np.median(times))
+    return {
+        "controller": name,
+        "lights": len(plans),
+        "rows": rows,
+        "call_s": call,
+        "per_light_decision_s": call / (rows * len(plans)),
+        "compile_s": compile_s,
+    }
+
+
+def map_plans(name: str) -> tuple[Any, Any]:
+    """(plans, scenario) of a map in configs/scenarios/resco/."""
+    from closedloop.setup import MAP_DIR
+    from sumo_bridge import load_scenario, signal_plans
+
+    scenario = load_scenario(MAP_DIR / f"{name}.toml", "S0")
+    return signal_plans(scenario), scenario
