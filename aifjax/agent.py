@@ -23,14 +23,13 @@ import numpy as np
 
 from aifjax.efe import (
     Contraction,
-    RolloutConfig,
     enumerate_policies,
     enumerated_efe,
-    greedy_efe,
     model_score_fn,
     one_step_efe,
 )
 from aifjax.filtering import infer_states
+from aifjax.rollout import RolloutConfig, greedy_efe
 from aifjax.types import Array, EFEComponents, Model
 
 

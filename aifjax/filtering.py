@@ -98,3 +98,13 @@ def model_log_likelihood(model: Model, obs: Array) -> Array:
 def infer_states(model: Model, prior: Array, obs: Array) -> Array:
     """Posterior (F, S) of every factor given its prior (F, S) and its observation."""
     return jax.vmap(update)(prior, model_log_likelihood(model, obs))
+
+
+def log_infer_states(model: Model, log_prior: Array, obs: Array) -> Array:
+    """``infer_states`` in log space: normalised log posterior (F, S) from a log prior (F, S)."""
+    return jax.vmap(log_update)(log_prior, model_log_likelihood(model, obs))
+
+
+def log_predict_model(model: Model, log_belief: Array, action: Array) -> Array:
+    """``predict_model`` in log space: log beliefs (F, S) through joint action ``action``."""
+    return jax.vmap(log_predict)(log_belief, model.transitions[:, action])

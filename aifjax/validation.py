@@ -1,7 +1,7 @@
 """Construction-time checks: bad input raises ``ValueError`` naming the field and its shape.
 
-These run on concrete arrays (numpy), once, when a model is built; inside ``jit`` the arrays are
-tracers and the value checks are skipped (the shapes were already checked at construction).
+These run on concrete arrays (numpy), once, when a model is built. A builder called inside ``jit``
+(on tracers) still checks shapes and dtypes, and skips the value checks (``is_concrete``).
 """
 
 from __future__ import annotations
@@ -39,8 +39,10 @@ def check_shape(name: str, x: object, expected: Sequence[int | None], letters: s
 
 
 def check_floating(name: str, x: object) -> None:
-    if not np.issubdtype(np.asarray(x).dtype, np.floating):
-        raise ValueError(f"{name} must be a floating-point array, got dtype {np.asarray(x).dtype}")
+    # read the dtype without converting: x may be a tracer (a builder called under jit)
+    dtype = x.dtype if hasattr(x, "dtype") else np.asarray(x).dtype
+    if not np.issubdtype(dtype, np.floating):
+        raise ValueError(f"{name} must be a floating-point array, got dtype {dtype}")
 
 
 def check_finite(name: str, x: object) -> None:

@@ -26,7 +26,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-import aifjax as ax
+from aifjax.rollout import OneStep, Rollout, greedy_efe
 from aifjax.traffic.controller import Controller
 from aifjax.traffic.model import (
     TrafficModel,
@@ -36,7 +36,13 @@ from aifjax.traffic.model import (
     transitions,
 )
 from aifjax.traffic.model import observation_matrix as _observation_matrix
-from aifjax.traffic.types import ACTION_EW_GREEN, ACTION_NS_GREEN, Observation
+from aifjax.traffic.types import (
+    ACTION_EW_GREEN,
+    ACTION_NS_GREEN,
+    Observation,
+    check_observation,
+)
+from aifjax.types import EFEComponents
 
 Array = jax.Array
 
@@ -110,9 +116,9 @@ def score_fn(params: tuple[Array, Array, Array, Array], belief: Array, aux: tupl
     log_cq, weights = aux
     e, g, pv, kl, log_cg = one_step(belief, log_cq, weights, l, trans, lam)
     nxt = g / jnp.sum(g, axis=2, keepdims=True)  # (A, D, S)
-    return ax.OneStep(
+    return OneStep(
         g=e,
-        components=ax.EFEComponents(pv=pv, ev=kl, g=e),
+        components=EFEComponents(pv=pv, ev=kl, g=e),
         next_belief=nxt,
         next_aux=(log_cg, nxt @ count_means),
     )
@@ -124,13 +130,14 @@ def rollout(
     prior: Array,
     weights: Array,
     horizon: int,
-) -> ax.Rollout:
+    cycle: bool = True,
+) -> Rollout:
     """SPEC 6.2 step 4 for both first actions, on the core's greedy rollout: the applied action
     after the first is the argmin of the previous step's scores (``lagged``), ties to NS."""
     params = (reference_preference(model), transitions(model), model.means[:, 0], model.lam)
-    cfg = controller_rollout(horizon)
+    cfg = controller_rollout(horizon, cycle)
     discounts = model.gamma ** jnp.arange(horizon)  # gamma is a model leaf, not structure
-    return ax.greedy_efe(score_fn, cfg, params, posterior, (log_clip(prior), weights), 2, discounts)
+    return greedy_efe(score_fn, cfg, params, posterior, (log_clip(prior), weights), 2, discounts)
 
 
 def posterior(model: TrafficModel, prior: Array, obs: Observation) -> Array:
@@ -143,17 +150,16 @@ def posterior(model: TrafficModel, prior: Array, obs: Observation) -> Array:
     return post / jnp.sum(post, axis=1, keepdims=True)
 
 
-def _check_obs(name: str, obs: Observation) -> None:
-    for field in ("count", "co2", "bus"):
-        shape = jnp.shape(getattr(obs, field))
-        if shape != (2,):
-            raise ValueError(f"{name}: obs.{field} must have shape (2,), got {shape}")
+def make_aif_reference(horizon: int = 500, cycle: bool = True) -> Controller:
+    """The SPEC 6.2 controller; params is a `TrafficModel` (float64), state a `ReferenceState`.
 
-
-def make_aif_reference(horizon: int = 500) -> Controller:
-    """The SPEC 6.2 controller; params is a `TrafficModel` (float64), state a `ReferenceState`."""
+    ``cycle``: stop scoring a rollout once its carry repeats (``controller_rollout``); False
+    scores every step (performance only: the same decisions, G to rounding).
+    """
     if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
         raise ValueError(f"aif_reference: horizon must be an integer >= 1, got {horizon!r}")
+    if not isinstance(cycle, bool):
+        raise ValueError(f"aif_reference: cycle must be a bool, got {cycle!r}")
 
     def init(params: TrafficModel) -> ReferenceState:
         return ReferenceState(prior=jnp.asarray(params.initial_belief))
@@ -162,7 +168,7 @@ def make_aif_reference(horizon: int = 500) -> Controller:
         key: Array, params: TrafficModel, state: ReferenceState, obs: Observation
     ) -> tuple[ReferenceState, Array, AIFTrace]:
         del key  # deterministic
-        _check_obs("aif_reference", obs)
+        check_observation("aif_reference", obs)
         dtype = jnp.asarray(params.means).dtype
         if dtype != jnp.float64:
             raise ValueError(
@@ -171,7 +177,7 @@ def make_aif_reference(horizon: int = 500) -> Controller:
             )
         r = posterior(params, state.prior, obs)
         weights = jnp.asarray(obs.count).astype(r.dtype)
-        out = rollout(params, r, state.prior, weights, horizon)
+        out = rollout(params, r, state.prior, weights, horizon, cycle)
         G, pv, kl = out.g, out.components.pv, out.components.ev
         action = jnp.where(G[0] <= G[1], ACTION_NS_GREEN, ACTION_EW_GREEN).astype(jnp.int32)
         trans = transitions(params)

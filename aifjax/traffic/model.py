@@ -18,8 +18,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from aifjax.efe import RolloutConfig
+from aifjax.model import make_model
+from aifjax.observation import gaussian_obs
+from aifjax.preference import gaussian_log_preference
+from aifjax.rollout import RolloutConfig
 from aifjax.traffic.types import NUM_ACTIONS
+from aifjax.types import Model
 
 Array = jax.Array
 
@@ -279,9 +283,30 @@ def log_preference(model: TrafficModel) -> Array:
     return -0.5 * (obs_dim * jnp.log(2.0 * jnp.pi) + log_det + trace + maha)
 
 
-def controller_rollout(horizon: int) -> RolloutConfig:
+def controller_rollout(horizon: int, cycle: bool = True) -> RolloutConfig:
     """The AIF controllers' rollout structure: the lagged greedy continuation (SPEC 6.2 step 4),
-    checked for a repeating carry (CYCLE_LAG, CYCLE_FROM)."""
+    checked for a repeating carry (CYCLE_LAG, CYCLE_FROM) unless ``cycle`` is False (every step
+    scored; performance only)."""
     return RolloutConfig(
-        horizon=horizon, lagged=True, unroll=4, cycle=CYCLE_LAG, cycle_from=CYCLE_FROM
+        horizon=horizon,
+        lagged=True,
+        unroll=4,
+        cycle=CYCLE_LAG if cycle else 0,
+        cycle_from=CYCLE_FROM,
+    )
+
+
+def core_model(model: TrafficModel, mi_estimator: str = "kl") -> Model:
+    """The TrafficModel as the core's factorised ``aifjax.Model``: one factor per direction, all
+    sharing the Gaussian likelihood and the Eq. 7 preference; ``transitions[d, a]`` moves
+    direction d under action a. Callable under jit (the core skips value checks on tracers)."""
+    obs = gaussian_obs(model.means, model.sigmas)
+    log_pref = gaussian_log_preference(obs, model.pref_mean, model.pref_cov)
+    belief = jnp.asarray(model.initial_belief)
+    return make_model(
+        [obs] * belief.shape[0],
+        jnp.swapaxes(transitions(model), 0, 1),
+        jnp.broadcast_to(log_pref, belief.shape),
+        belief,
+        mi_estimator=mi_estimator,
     )

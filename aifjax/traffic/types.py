@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Literal, NamedTuple
 
 import jax
+import jax.numpy as jnp
 
 Array = jax.Array
 
@@ -43,3 +44,11 @@ class Observation(NamedTuple):
     count: Array  # (D,) detected count after binomial detection and occlusion
     co2: Array  # (D,) exact, mg/s
     bus: Array  # (D,) exact bus count
+
+
+def check_observation(controller: str, obs: Observation) -> None:
+    """Raises ValueError naming the field when an unbatched observation is not (D,) per field."""
+    for field in ("count", "co2", "bus"):
+        shape = jnp.shape(getattr(obs, field))
+        if shape != (2,):
+            raise ValueError(f"{controller}: obs.{field} must have shape (2,), got {shape}")

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import aifjax as ax
+from aifjax.filtering import predict_model
 from tests.aifjax.randmodels import (
     np_mvn_logpdf,
     np_update,
@@ -49,7 +50,7 @@ def test_step__infers_plans_acts_and_traces(planner):
     # act: first action of the least-G policy; the prior moves through that action
     assert int(action) == int(tr.policies[int(np.argmin(tr.policy_efe.g)), 0])
     assert tr.action == action and action.dtype == jnp.int32
-    np.testing.assert_allclose(new.prior, ax.predict_model(_MODEL, tr.posterior, action))
+    np.testing.assert_allclose(new.prior, predict_model(_MODEL, tr.posterior, action))
     assert int(new.step) == 1
     np.testing.assert_allclose(tr.action_probs.sum(), 1.0)
     assert tr.predicted.shape == (2, 2, 5) and tr.one_step.g.shape == (2,)

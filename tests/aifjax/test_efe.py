@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import aifjax as ax
+from aifjax.efe import contract, enumerated_efe, load_score_fn, load_shares
 from tests.aifjax.randmodels import (
     np_categorical_mi,
     np_gauss_kl,
@@ -66,6 +67,24 @@ def np_greedy(raw, b, w, first, horizon, gamma, lam, lagged):
         b = q[a]
         prev = choice
     return total, comps, np.array(actions)
+
+
+def np_load_greedy(raw, b, loads, state_load, first, horizon, gamma, lam, rescale):
+    """The lagged greedy rollout with PV weighted by load shares carried along it."""
+    comps, actions, a, prev = np.zeros(2), [], first, first
+    for t in range(horizon):
+        share = loads / loads.sum() if loads.sum() > 0 else np.full(len(loads), 1 / len(loads))
+        pv, ev, _, q = np_one_step(raw, b, share, lam)
+        if rescale:
+            pv, ev = pv / abs(pv.sum()), ev / abs(ev.sum())
+        g = -(pv + lam * ev)
+        if t > 0:
+            a = prev
+        actions.append(a)
+        comps += gamma**t * np.array([pv[a], ev[a]])
+        b, prev = q[a], int(np.argmin(g))
+        loads = b @ state_load
+    return comps, np.array(actions)
 
 
 CASES = [  # kind, F, S, A, K
@@ -125,6 +144,66 @@ def test_greedy_efe__matches_numpy_loop(kind, lagged):
         np.testing.assert_allclose(got.components.g[first], total, rtol=1e-10)
 
 
+@pytest.mark.parametrize("kind", ["gaussian", "categorical"])
+def test_one_step_efe__rescale_divides_by_the_sum_over_actions(kind):
+    model, raw = _model(kind, 2, 5, 3, np.float64, seed=12)
+    b = rand_stochastic(np.random.default_rng(13), (2, 5))
+    w = np.array([0.2, 0.9])
+    got, q = jax.jit(lambda m, b: ax.one_step_efe(m, b, jnp.asarray(w), 0.5, rescale=True))(
+        model, jnp.asarray(b)
+    )
+    pv, ev, _, want_q = np_one_step(raw, b, w, 0.5)
+    pv, ev = pv / abs(pv.sum()), ev / abs(ev.sum())
+    np.testing.assert_allclose(q, want_q, atol=1e-12)
+    np.testing.assert_allclose(got.pv, pv, rtol=1e-10)
+    np.testing.assert_allclose(got.ev, ev, rtol=1e-10)
+    np.testing.assert_allclose(got.g, -(pv + 0.5 * ev), rtol=1e-10)
+
+
+def test_load_shares__shares_of_the_total_and_equal_at_zero_load():
+    np.testing.assert_allclose(load_shares(jnp.array([1.0, 3.0])), [0.25, 0.75])
+    np.testing.assert_allclose(load_shares(jnp.zeros(3)), [1 / 3] * 3)
+    np.testing.assert_allclose(jax.jit(load_shares)(jnp.array([0.0, 2.0])), [0.0, 1.0])
+
+
+@pytest.mark.parametrize("rescale", [False, True])
+def test_load_score_fn__rollout_matches_numpy_loop(rescale):
+    model, raw = _model("gaussian", 2, 5, 3, np.float64, seed=14)
+    rng = np.random.default_rng(15)
+    b = rand_stochastic(rng, (2, 5))
+    loads, state_load = np.array([4.0, 9.0]), np.linspace(0.0, 20.0, 5)
+    cfg = ax.RolloutConfig(horizon=20, gamma=0.95, lagged=True)
+    score = load_score_fn(0.5, rescale=rescale)
+    got = jax.jit(lambda m, b, x: ax.greedy_efe(score, cfg, (m, jnp.asarray(state_load)), b, x, 3))(
+        model, jnp.asarray(b), jnp.asarray(loads)
+    )
+    for first in range(3):
+        comps, actions = np_load_greedy(raw, b, loads, state_load, first, 20, 0.95, 0.5, rescale)
+        np.testing.assert_array_equal(got.actions[first], actions)
+        np.testing.assert_allclose(got.components.pv[first], comps[0], rtol=1e-10)
+        np.testing.assert_allclose(got.components.ev[first], comps[1], rtol=1e-10)
+
+
+def test_load_score_fn__jit_equals_eager_and_vmap_equals_loop():
+    model, _ = _model("gaussian", 2, 5, 2, np.float64, seed=16)
+    rng = np.random.default_rng(17)
+    beliefs = jnp.asarray(rand_stochastic(rng, (4, 2, 5)))
+    loads = jnp.asarray(rng.uniform(0, 10, (4, 2)))
+    params = (model, jnp.linspace(0.0, 8.0, 5))
+    score = load_score_fn(jnp.asarray(0.5), rescale=True)  # lam may be a traced model leaf
+    cfg = ax.RolloutConfig(horizon=12, lagged=True)
+
+    def one(b, x):
+        return ax.greedy_efe(score, cfg, params, b, x, 2)
+
+    batched = jax.jit(jax.vmap(one))(beliefs, loads)
+    for i in range(4):
+        eager = one(beliefs[i], loads[i])
+        np.testing.assert_array_equal(batched.actions[i], eager.actions)
+        np.testing.assert_allclose(batched.g[i], eager.g, rtol=1e-12)
+        np.testing.assert_allclose(jax.jit(one)(beliefs[i], loads[i]).g, eager.g, rtol=1e-12)
+
+
 def test_greedy_efe__horizon_one_equals_depth_one():
     model, _ = _model("categorical", 2, 5, 3, np.float64, seed=4)
     b = model.initial
@@ -134,147 +213,7 @@ def test_greedy_efe__horizon_one_equals_depth_one():
     np.testing.assert_allclose(r.g, e.g, rtol=1e-12)
 
 
-def _scalar_score(params, pos, aux):
-    # A generic ScoreFn: the belief is a scalar position, aux counts the steps taken with
-    # action 1, and g penalises the distance from a target that moves with aux.
-    target = params + 0.5 * aux
-    nxt = jnp.stack([pos - 1.0, pos + 1.0])
-    return ax.OneStep(
-        g=(nxt - target) ** 2,
-        components={"d": nxt - target},
-        next_belief=nxt,
-        next_aux=jnp.stack([aux, aux + 1.0]),
-    )
-
-
-@pytest.mark.parametrize("lagged", [False, True])
-def test_greedy_rollout__threads_custom_aux_and_belief(lagged):
-    cfg = ax.RolloutConfig(horizon=12, gamma=0.9, lagged=lagged)
-    got = jax.jit(lambda p, b, x: ax.greedy_efe(_scalar_score, cfg, p, b, x, 2))(3.0, 0.0, 0.0)
-    for first in range(2):
-        pos, aux, g, d, acts, prev = 0.0, 0.0, 0.0, 0.0, [], first
-        for t in range(12):
-            target = 3.0 + 0.5 * aux
-            nxt = np.array([pos - 1.0, pos + 1.0])
-            gs = (nxt - target) ** 2
-            choice = int(np.argmin(gs))
-            a = first if t == 0 else (prev if lagged else choice)
-            acts.append(a)
-            g += 0.9**t * gs[a]
-            d += 0.9**t * (nxt[a] - target)
-            pos, aux, prev = nxt[a], aux + a, choice
-        np.testing.assert_array_equal(got.actions[first], acts)
-        np.testing.assert_allclose(got.g[first], g, rtol=1e-12)
-        np.testing.assert_allclose(got.components["d"][first], d, rtol=1e-12)
-
-
-def test_greedy_rollout__lagged_and_current_rules_differ():
-    runs = [
-        ax.greedy_rollout(_scalar_score, ax.RolloutConfig(horizon=12, lagged=lag), 3.0, 0.0, 0.0, 0)
-        for lag in (False, True)
-    ]
-    assert not np.array_equal(runs[0].actions, runs[1].actions)
-
-
-def _ring_score(params, pos, aux):
-    # A finite-state ScoreFn: the belief is a position on a ring of `params` cells, so every
-    # greedy rollout ends in an exact cycle (aux counts steps, bounded to stay finite).
-    n = params
-    nxt = jnp.stack([(pos + 1.0) % n, (pos + 3.0) % n])
-    g = jnp.stack([jnp.cos(pos), jnp.sin(2.0 * pos) + 0.1])
-    return ax.OneStep(
-        g=g,
-        components={"pos": nxt, "aux": jnp.stack([aux, aux])},
-        next_belief=nxt,
-        next_aux=jnp.minimum(jnp.stack([aux + 1.0, aux + 2.0]), 5.0),
-    )
-
-
-def _ring_period(cells, first, lagged, horizon):
-    # numpy run of _ring_score: the eventual period of its carry (pos, aux, greedy choice)
-    pos, aux, prev, seen = 0.0, 0.0, first, []
-    for t in range(horizon):
-        g = np.array([np.cos(pos), np.sin(2.0 * pos) + 0.1])
-        choice = int(np.argmin(g))
-        a = first if t == 0 else (prev if lagged else choice)
-        pos = [(pos + 1.0) % cells, (pos + 3.0) % cells][a]
-        aux = min([aux + 1.0, aux + 2.0][a], 5.0)
-        prev = choice
-        seen.append((pos, aux, prev))
-    last = seen[-1]
-    return next(p for p in range(1, horizon) if seen[-1 - p] == last)
-
-
-@pytest.mark.parametrize("lagged", [False, True])
-@pytest.mark.parametrize("cells", [1, 2, 3, 5, 7])
-def test_greedy_rollout__cycle_equals_plain_scan_and_stops_early(cells, lagged):
-    plain = ax.RolloutConfig(horizon=60, gamma=0.97, lagged=lagged)
-    cycled = ax.RolloutConfig(horizon=60, gamma=0.97, lagged=lagged, cycle=8, cycle_from=16)
-    run = jax.jit(ax.greedy_rollout, static_argnums=(0, 1))
-    for first in range(2):
-        want = run(_ring_score, plain, float(cells), 0.0, 0.0, first)
-        got = run(_ring_score, cycled, float(cells), 0.0, 0.0, first)
-        np.testing.assert_array_equal(got.actions, want.actions)
-        np.testing.assert_allclose(got.g, want.g, rtol=1e-12, atol=1e-12)
-        for key in ("pos", "aux"):
-            np.testing.assert_allclose(got.components[key], want.components[key], rtol=1e-12)
-        assert int(want.scored) == 60
-        if 8 % _ring_period(cells, first, lagged, 60) == 0:  # the lag 8 sees periods 1, 2, 4, 8
-            assert int(got.scored) in (16, 24, 32)
-        else:
-            assert int(got.scored) == 60
-
-
-def test_greedy_rollout__cycle_never_found_scores_every_step():
-    # _scalar_score drifts (aux grows without bound): no carry ever repeats
-    cfg = ax.RolloutConfig(horizon=30, gamma=0.9, cycle=4, cycle_from=8)
-    got = ax.greedy_efe(_scalar_score, cfg, 3.0, 0.0, 0.0, 2)
-    want = ax.greedy_efe(_scalar_score, ax.RolloutConfig(horizon=30, gamma=0.9), 3.0, 0.0, 0.0, 2)
-    np.testing.assert_array_equal(got.scored, [30, 30])
-    np.testing.assert_array_equal(got.actions, want.actions)
-    np.testing.assert_allclose(got.g, want.g, rtol=1e-12)
-
-
-@pytest.mark.parametrize("horizon", [1, 3, 9])
-def test_greedy_rollout__cycle_with_short_horizons(horizon):
-    # horizons below the chunk length: the overshooting steps are not added
-    for cycle, start in ((8, 0), (2, 4)):
-        cfg = ax.RolloutConfig(horizon=horizon, cycle=cycle, cycle_from=start, unroll=3)
-        got = ax.greedy_rollout(_ring_score, cfg, 5.0, 0.0, 0.0, 1)
-        want = ax.greedy_rollout(_ring_score, ax.RolloutConfig(horizon=horizon), 5.0, 0.0, 0.0, 1)
-        np.testing.assert_array_equal(got.actions, want.actions)
-        np.testing.assert_allclose(got.g, want.g, rtol=1e-12)
-
-
-@pytest.mark.parametrize("cycle", [0, 8])
-def test_greedy_rollout__prefix_is_applied_then_greedy(cycle):
-    prefix = jnp.asarray([1, 1, 0], jnp.int32)
-    cfg = ax.RolloutConfig(horizon=12, gamma=0.9, lagged=True, cycle=cycle)
-    got = ax.greedy_rollout(_scalar_score, cfg, 3.0, 0.0, 0.0, prefix)
-    pos, aux, g, acts, prev = 0.0, 0.0, 0.0, [], 1
-    for t in range(12):
-        target = 3.0 + 0.5 * aux
-        nxt = np.array([pos - 1.0, pos + 1.0])
-        gs = (nxt - target) ** 2
-        a = int(prefix[t]) if t < 3 else prev
-        acts.append(a)
-        g += 0.9**t * gs[a]
-        pos, aux, prev = nxt[a], aux + a, int(np.argmin(gs))
-    np.testing.assert_array_equal(got.actions, acts)
-    np.testing.assert_allclose(got.g, g, rtol=1e-12)
-    with pytest.raises(ValueError, match=r"prefix of 1\.\.12"):
-        ax.greedy_rollout(_scalar_score, cfg, 3.0, 0.0, 0.0, jnp.zeros(13, jnp.int32))
-
-
-def test_rollout_config__rejects_bad_values():
-    with pytest.raises(ValueError, match="horizon"):
-        ax.RolloutConfig(horizon=0)
-    with pytest.raises(ValueError, match="gamma"):
-        ax.RolloutConfig(gamma=1.5)
-    with pytest.raises(ValueError, match="cycle must be >= 0"):
-        ax.RolloutConfig(cycle=-1)
-    with pytest.raises(ValueError, match="cycle_from must be >= 0"):
-        ax.RolloutConfig(cycle=4, cycle_from=-2)
+def test_exhaustive_efe__rejects_policies_not_2d():
     with pytest.raises(ValueError, match="policies must have shape"):
         m, _ = _model("categorical", 1, 2, 2, np.float64, 0)
         ax.exhaustive_efe(m, m.initial, np.zeros(3, np.int32), jnp.ones(1), gamma=0.9, lam=0.5)
@@ -365,7 +304,7 @@ def test_enumerated_efe__equals_exhaustive_on_full_enumeration(case):
     model, _ = _model(kind, f, s, a, np.float64, seed=5)
     b = jnp.asarray(rand_stochastic(np.random.default_rng(6), (f, s), zeros=True))
     w = jnp.linspace(0.5, 1.5, f)
-    fast = jax.jit(lambda m, b, w: ax.enumerated_efe(m, b, k, w, gamma=0.8, lam=0.7))(model, b, w)
+    fast = jax.jit(lambda m, b, w: enumerated_efe(m, b, k, w, gamma=0.8, lam=0.7))(model, b, w)
     slow = ax.exhaustive_efe(model, b, ax.enumerate_policies(a, k), w, gamma=0.8, lam=0.7)
     for x, y in zip(fast, slow, strict=True):
         np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12)
@@ -388,21 +327,7 @@ def test_contract__matches_einsum_and_rejects_unknown_lowering():
     for spec, xs, ys in [("fs,fast->aft", (2, 5), (2, 3, 5, 5)), ("adt,t->ad", (3, 2, 5), (5,))]:
         x, y = rng.normal(size=xs), rng.normal(size=ys)
         np.testing.assert_allclose(
-            ax.contract(spec, x, y, "fused"), np.einsum(spec, x, y), rtol=1e-12, atol=1e-12
+            contract(spec, x, y, "fused"), np.einsum(spec, x, y), rtol=1e-12, atol=1e-12
         )
     with pytest.raises(ValueError, match="contraction must be"):
-        ax.contract("i,i->", np.ones(2), np.ones(2), "blas")
-
-
-def test_cycle_check__compares_bit_patterns():
-    from aifjax.efe import _bits
-
-    x = (jnp.array([1.0, -0.0]), jnp.array([1 + 2j]), jnp.array([True]), jnp.int32(-3))
-    same = (jnp.array([1.0, -0.0]), jnp.array([1 + 2j]), jnp.array([True]), jnp.int32(-3))
-    signed_zero = (jnp.array([1.0, 0.0]), *x[1:])
-    imag = (x[0], jnp.array([1 + 3j]), *x[2:])
-    nan = (jnp.array([jnp.nan, 0.0]), *x[1:])
-    assert bool(jnp.all(_bits(x) == _bits(same)))
-    assert not bool(jnp.all(_bits(x) == _bits(signed_zero)))
-    assert not bool(jnp.all(_bits(x) == _bits(imag)))
-    assert bool(jnp.all(_bits(nan) == _bits(nan)))  # a NaN carry repeats like any other
+        contract("i,i->", np.ones(2), np.ones(2), "blas")

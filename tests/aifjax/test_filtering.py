@@ -8,6 +8,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import aifjax as ax
+from aifjax.filtering import (
+    log_infer_states,
+    log_predict,
+    log_predict_model,
+    log_update,
+    predict,
+    predict_all_actions,
+    predict_model,
+    update,
+)
 from tests.aifjax.randmodels import (
     SIZES,
     np_mvn_logpdf,
@@ -16,7 +26,7 @@ from tests.aifjax.randmodels import (
     random_gaussian_model,
 )
 
-_update = jax.jit(ax.update)
+_update = jax.jit(update)
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
@@ -25,7 +35,7 @@ def test_update__matches_numpy_bayes(s, dtype):
     rng = np.random.default_rng(s)
     prior = rand_stochastic(rng, (s,), zeros=True)
     ll = rng.normal(scale=5.0, size=(s,))
-    got = ax.update(jnp.asarray(prior, dtype), jnp.asarray(ll, dtype))
+    got = update(jnp.asarray(prior, dtype), jnp.asarray(ll, dtype))
     assert got.shape == (s,) and got.dtype == dtype
     tol = 1e-5 if dtype == np.float32 else 1e-12
     np.testing.assert_allclose(got, np_update(prior, ll), atol=tol)
@@ -50,7 +60,7 @@ def test_update__impossible_observation_returns_prior():
 
 def test_log_update__normalised_in_log_space():
     lp = jnp.log(jnp.array([0.2, 0.0, 0.8]))
-    out = ax.log_update(lp, jnp.array([1.0, 5.0, -1.0]))
+    out = log_update(lp, jnp.array([1.0, 5.0, -1.0]))
     assert out[1] == -np.inf
     np.testing.assert_allclose(jax.scipy.special.logsumexp(out), 0.0, atol=1e-12)
 
@@ -60,9 +70,9 @@ def test_predict__matches_matmul_and_log_predict(s):
     rng = np.random.default_rng(10 + s)
     b = rand_stochastic(rng, (s,), zeros=True)
     trans = rand_stochastic(rng, (s, s), zeros=True)
-    np.testing.assert_allclose(ax.predict(jnp.asarray(b), jnp.asarray(trans)), b @ trans)
+    np.testing.assert_allclose(predict(jnp.asarray(b), jnp.asarray(trans)), b @ trans)
     with np.errstate(divide="ignore"):
-        got = np.exp(ax.log_predict(jnp.log(jnp.asarray(b)), jnp.asarray(trans)))
+        got = np.exp(log_predict(jnp.log(jnp.asarray(b)), jnp.asarray(trans)))
     np.testing.assert_allclose(got, b @ trans, atol=1e-12)
 
 
@@ -76,12 +86,45 @@ def test_infer_states_and_predict_model__match_numpy_per_factor():
         want = np_update(prior[f], np_mvn_logpdf(raw["means"][f], raw["covs"][f], x[f]))
         np.testing.assert_allclose(post[f], want, atol=1e-12)
     for a in range(3):
-        got = ax.predict_model(model, post, a)
+        got = predict_model(model, post, a)
         want = np.stack([post[f] @ raw["transitions"][f, a] for f in range(2)])
         np.testing.assert_allclose(got, want, atol=1e-12)
     np.testing.assert_allclose(
-        ax.predict_all_actions(model, post)[2], ax.predict_model(model, post, 2), atol=1e-14
+        predict_all_actions(model, post)[2], predict_model(model, post, 2), atol=1e-14
     )
+
+
+def test_log_infer_states_and_log_predict_model__match_numpy_and_the_probability_forms():
+    rng = np.random.default_rng(7)
+    model, raw = random_gaussian_model(rng, f=2, s=5, o=3, a=3)
+    prior = rand_stochastic(rng, (2, 5), zeros=True)
+    x = rng.normal(size=(2, 3))
+    with np.errstate(divide="ignore"):
+        log_prior = jnp.log(jnp.asarray(prior))
+    log_post = jax.jit(log_infer_states)(model, log_prior, x)
+    for f in range(2):
+        want = np_update(prior[f], np_mvn_logpdf(raw["means"][f], raw["covs"][f], x[f]))
+        np.testing.assert_allclose(np.exp(log_post[f]), want, atol=1e-12)
+        assert np.all(np.isneginf(log_post[f][prior[f] == 0]))  # zero states stay -inf
+    np.testing.assert_allclose(np.exp(log_post), ax.infer_states(model, prior, x), atol=1e-12)
+    for a in range(3):
+        got = jax.jit(log_predict_model)(model, log_post, a)
+        want = np.stack([np.exp(log_post[f]) @ raw["transitions"][f, a] for f in range(2)])
+        np.testing.assert_allclose(np.exp(got), want, atol=1e-12)
+
+
+def test_log_infer_states__jit_equals_eager_and_vmap_equals_loop():
+    rng = np.random.default_rng(8)
+    model, _ = random_gaussian_model(rng, f=2, s=4, o=2, a=2)
+    log_priors = jnp.log(jnp.asarray(rand_stochastic(rng, (5, 2, 4))))
+    xs = jnp.asarray(rng.normal(size=(5, 2, 2)))
+    batched = jax.jit(jax.vmap(log_infer_states, in_axes=(None, 0, 0)))(model, log_priors, xs)
+    for i in range(5):
+        eager = log_infer_states(model, log_priors[i], xs[i])
+        np.testing.assert_allclose(batched[i], eager, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            jax.jit(log_infer_states)(model, log_priors[i], xs[i]), eager, rtol=1e-12, atol=1e-12
+        )
 
 
 _prob = st.lists(st.floats(0.0, 1.0), min_size=4, max_size=4).filter(lambda x: sum(x) > 1e-3)

@@ -1,9 +1,11 @@
 """make_model: construction-time validation naming the field and shape."""
 
+import jax
 import numpy as np
 import pytest
 
 import aifjax as ax
+from aifjax.model import num_actions
 from tests.aifjax.randmodels import rand_spd, rand_stochastic
 
 
@@ -21,8 +23,16 @@ def test_make_model__builds_stacked_pytree():
     obs, trans, lp, init = _parts(np.random.default_rng(0))
     m = ax.make_model(obs, trans, lp, init)
     assert m.obs.means.shape == (2, 3, 2) and m.epistemic.kernel.shape == (2, 3, 3)
-    assert ax.num_actions(m) == 2
+    assert num_actions(m) == 2
     np.testing.assert_allclose(m.epistemic.kernel, np.exp(-m.epistemic.divergence))
+
+
+def test_make_model__builds_under_jit_equal_to_eager():
+    obs, trans, lp, init = _parts(np.random.default_rng(2))
+    eager = ax.make_model(obs, trans, lp, init)
+    jitted = jax.jit(ax.make_model)(obs, trans, lp, init)
+    for e, j in zip(jax.tree.leaves(eager), jax.tree.leaves(jitted), strict=True):
+        np.testing.assert_allclose(j, e, rtol=1e-12, atol=1e-12)
 
 
 def test_make_model__rejects_bad_fields():

@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 import aifjax as ax
+from aifjax.filtering import model_log_likelihood
+from aifjax.observation import stack_obs
 from tests.aifjax.randmodels import SIZES, np_mvn_logpdf, rand_spd, rand_stochastic
 
 
@@ -50,13 +52,27 @@ def test_model_log_likelihood__vmaps_over_factors():
     rng = np.random.default_rng(2)
     means = rng.normal(size=(2, 3, 2))
     covs = rand_spd(rng, (2, 3), 2)
-    obs = ax.stack_obs([ax.gaussian_obs(means[f], covs[f]) for f in range(2)])
+    obs = stack_obs([ax.gaussian_obs(means[f], covs[f]) for f in range(2)])
     trans = rand_stochastic(rng, (2, 2, 3, 3))
     model = ax.make_model(obs, trans, np.zeros((2, 3)), rand_stochastic(rng, (2, 3)))
     x = rng.normal(size=(2, 2))
-    got = jax.jit(ax.model_log_likelihood)(model, x)
+    got = jax.jit(model_log_likelihood)(model, x)
     want = np.stack([np_mvn_logpdf(means[f], covs[f], x[f]) for f in range(2)])
     np.testing.assert_allclose(got, want, rtol=1e-10)
+
+
+def test_gaussian_obs__builds_under_jit_equal_to_eager():
+    # under jit the value checks are skipped (tracers), the shape and dtype checks still run
+    rng = np.random.default_rng(4)
+    means, covs = rng.normal(size=(3, 2)), rand_spd(rng, (3,), 2)
+    eager = ax.gaussian_obs(means, covs)
+    jitted = jax.jit(ax.gaussian_obs)(means, covs)
+    for e, j in zip(eager, jitted, strict=True):
+        np.testing.assert_allclose(j, e, rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match=r"covs must have shape"):
+        jax.jit(ax.gaussian_obs)(means, covs[:2])
+    with pytest.raises(ValueError, match="floating-point"):
+        jax.jit(ax.gaussian_obs)(np.zeros((3, 2), np.int32), covs)
 
 
 def test_gaussian_obs__rejects_bad_input():
@@ -90,4 +106,4 @@ def test_stack_obs__rejects_mixed_kinds():
     g = ax.gaussian_obs(np.zeros((2, 1)), np.ones((2, 1, 1)))
     c = ax.categorical_obs(np.full((2, 2), 0.5))
     with pytest.raises(ValueError, match="one kind"):
-        ax.stack_obs([g, c])
+        stack_obs([g, c])

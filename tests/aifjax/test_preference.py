@@ -6,6 +6,7 @@ import pytest
 from scipy.stats import multivariate_normal
 
 import aifjax as ax
+from aifjax.preference import pragmatic_value
 from tests.aifjax.randmodels import SIZES, np_gauss_kl, rand_spd, rand_stochastic
 
 
@@ -84,4 +85,4 @@ def test_categorical_log_preference__forbidden_outcome_without_nan():
 
 def test_pragmatic_value__zero_belief_ignores_minus_inf():
     lp = jnp.array([-np.inf, -2.0, -1.0])
-    np.testing.assert_allclose(ax.pragmatic_value(jnp.array([0.0, 0.5, 0.5]), lp), -1.5)
+    np.testing.assert_allclose(pragmatic_value(jnp.array([0.0, 0.5, 0.5]), lp), -1.5)

@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 from scipy.special import logsumexp
 from scipy.stats import multivariate_normal
 
-from aifjax.traffic.aif import planner
 from aifjax.traffic.controller import get_controller
+from aifjax.traffic.model import core_model
 from aifjax.traffic.model_file import load_model
 from aifjax.traffic.types import Observation
 
@@ -172,8 +172,8 @@ def test_information_gain__bounds_bracket_monte_carlo(model):
     """The pairwise-distance estimates bound a Monte Carlo estimate of I(S; O)."""
     rng = np.random.default_rng(3)
     means, sig = np.asarray(model.means), np.asarray(model.sigmas)
-    upper_k = np.asarray(planner(model, "kl").kernel)
-    lower_k = np.asarray(planner(model, "bhattacharyya").kernel)
+    upper_k = np.asarray(core_model(model, "kl").epistemic.kernel[0])
+    lower_k = np.asarray(core_model(model, "bhattacharyya").epistemic.kernel[0])
     dists = [multivariate_normal(means[j], sig[j]) for j in range(6)]
     for _ in range(3):
         q = rng.dirichlet(np.ones(6))
@@ -235,3 +235,24 @@ def test_step__runs_in_float32_close_to_float64(model):
     assert t32.G.dtype == jnp.float32 and s32.log_prior.dtype == jnp.float32
     np.testing.assert_allclose(t32.G, t64.G, rtol=1e-4)
     assert int(a32) == int(a64)
+
+
+def test_step__every_step_option_gives_the_same_decisions(model):
+    # cycle=False scores all H steps of every rollout: the same decisions, G to rounding
+    cycled, every = (
+        get_controller("aif", horizon=300),
+        get_controller("aif", horizon=300, cycle=False),
+    )
+    rng = np.random.default_rng(8)
+    for _ in range(3):
+        obs = Observation(
+            jnp.asarray(rng.integers(0, 30, 2)),
+            jnp.asarray(rng.uniform(0, 50000, 2)),
+            jnp.asarray(rng.integers(0, 3, 2)),
+        )
+        _, a0, t0 = jax.jit(cycled.step)(KEY, model, cycled.init(model), obs)
+        _, a1, t1 = jax.jit(every.step)(KEY, model, every.init(model), obs)
+        assert int(a0) == int(a1)
+        np.testing.assert_allclose(t0.G, t1.G, rtol=1e-12)
+    with pytest.raises(ValueError, match="cycle"):
+        get_controller("aif", cycle=1)

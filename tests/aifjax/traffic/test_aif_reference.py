@@ -154,6 +154,11 @@ def test_rollout__stops_scoring_at_its_cycle_and_matches_the_plain_scan(spec):
         return ax.greedy_efe(R.score_fn, plain, params, b, (R.log_clip(q), w), 2, discounts)
 
     want = jax.jit(jax.vmap(full))(post, prior, weights)
+    every = jax.jit(jax.vmap(lambda b, q, w: R.rollout(model, b, q, w, 500, cycle=False)))
+    every_step = every(post, prior, weights)  # the controller's option: the plain scan
+    np.testing.assert_array_equal(every_step.actions, want.actions)
+    np.testing.assert_allclose(every_step.g, want.g, rtol=1e-13)
+    assert int(np.min(every_step.scored)) == 500
     np.testing.assert_array_equal(got.actions, want.actions)
     np.testing.assert_allclose(got.g, want.g, rtol=1e-13)
     np.testing.assert_allclose(got.components.ev, want.components.ev, rtol=1e-13)

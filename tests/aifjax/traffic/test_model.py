@@ -3,12 +3,16 @@
 import copy
 import tomllib
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
+import aifjax as ax
+from aifjax.epistemic import gaussian_mi_table
 from aifjax.traffic.model import (
+    core_model,
     gaussian_log_pdf,
     log_preference,
     model_from_dict,
@@ -131,3 +135,22 @@ def test_load_model__names_file(tmp_path):
     path.write_text("[model\n")
     with pytest.raises(ValueError, match=r"broken\.toml"):
         load_model(path)
+
+
+def test_core_model__one_factor_per_direction_and_jit_equals_eager():
+    m = load_model().model
+    cm = core_model(m, "bhattacharyya")
+    obs = ax.gaussian_obs(m.means, m.sigmas)
+    lp = ax.gaussian_log_preference(obs, m.pref_mean, m.pref_cov)
+    trans = transitions(m)  # (A, D, S, S)
+    for d in range(2):
+        np.testing.assert_array_equal(cm.obs.means[d], m.means)
+        np.testing.assert_array_equal(cm.log_preference[d], lp)
+        for a in range(2):
+            np.testing.assert_array_equal(cm.transitions[d, a], trans[a, d])
+    np.testing.assert_array_equal(cm.initial, m.initial_belief)
+    want_k = gaussian_mi_table(obs, "bhattacharyya").kernel
+    np.testing.assert_allclose(cm.epistemic.kernel[1], want_k, rtol=1e-12)
+    jitted = jax.jit(core_model, static_argnums=1)(m, "bhattacharyya")
+    for e, j in zip(jax.tree.leaves(cm), jax.tree.leaves(jitted), strict=True):
+        np.testing.assert_allclose(j, e, rtol=1e-12, atol=1e-300)
