@@ -12,37 +12,14 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
-from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from aifjax.traffic.model_file import PAPER_MODEL
-from aifjax.traffic.replay import replay
-from aifjax.traffic.types import Observation
-from benchmarks.common import controller_and_params
-from closedloop.traces import PHASE_OF_ACTION, read_traces, stack_runs
-
-
-def replay_file(path: str | Path, controller, params):
-    """Returns (runs, batch, actions (R, T), traces, seconds of the timed call, compile seconds)."""
-    runs = read_traces(path)
-    batch = stack_runs(runs)
-    obs = Observation(
-        jnp.asarray(batch["count"]), jnp.asarray(batch["co2"]), jnp.asarray(batch["bus"])
-    )
-    valid = jnp.asarray(batch["valid"])
-    keys = jax.vmap(jax.random.key)(jnp.asarray([r.seed for r in runs]))
-    fn = jax.jit(jax.vmap(lambda o, v, k: replay(k, controller, params, o, v)))
-    start = time.perf_counter()
-    compiled = fn.lower(obs, valid, keys).compile()
-    compile_s = time.perf_counter() - start
-    start = time.perf_counter()
-    actions, traces = jax.block_until_ready(compiled(obs, valid, keys))
-    run_s = time.perf_counter() - start
-    return runs, batch, np.asarray(actions), traces, run_s, compile_s
+from aifjax.traffic.registry import make
+from closedloop.replay import replay_file
+from closedloop.traces import PHASE_OF_ACTION
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -55,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.float32:
         jax.config.update("jax_enable_x64", True)
     try:
-        controller, params = controller_and_params(args.controller, args.model)
+        controller, params = make(args.controller, model=args.model)
         runs, batch, actions, _, run_s, compile_s = replay_file(args.path, controller, params)
     except (ValueError, KeyError, FileNotFoundError) as err:
         print(f"error: {err.args[0] if err.args else err}", file=sys.stderr)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from benchmarks import explain
+from closedloop.explain import attribute
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +33,7 @@ def _trace(pv, ev, lam=0.5):
     ],
 )
 def test_attribute__names_the_deciding_component(pv, ev, who):
-    text, d_pv, d_ev = explain.attribute(_trace(pv, ev))
+    text, d_pv, d_ev = attribute(_trace(pv, ev))
     assert text.startswith(who)
     assert d_pv == pytest.approx(-(pv[0] - pv[1]))
     assert d_ev == pytest.approx(-0.5 * (ev[0] - ev[1]))
