@@ -26,12 +26,12 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from aifjax.observation import gaussian_obs, mvn_log_pdf
 from aifjax.rollout import OneStep, Rollout, greedy_efe
 from aifjax.traffic.controller import Controller
 from aifjax.traffic.model import (
     TrafficModel,
     controller_rollout,
-    gaussian_log_pdf,
     log_preference,
     transitions,
 )
@@ -143,7 +143,8 @@ def rollout(
 def posterior(model: TrafficModel, prior: Array, obs: Observation) -> Array:
     """(D, S) SPEC 6.2 step 2, with the published 1e-300 guard and max-shift."""
     o = _observation_matrix(model, obs.count, obs.co2, obs.bus)
-    loglik = jax.vmap(lambda x: gaussian_log_pdf(model, x))(o)
+    obs = gaussian_obs(model.means, model.sigmas)
+    loglik = jax.vmap(lambda x: mvn_log_pdf(obs, x))(o)
     logpost = loglik + jnp.log(prior + _GUARD)
     logpost = logpost - jnp.max(logpost, axis=1, keepdims=True)
     post = jnp.exp(logpost)

@@ -261,19 +261,13 @@ def observation_matrix(model: TrafficModel, obs_count: Array, co2: Array, bus: A
     )
 
 
-def gaussian_log_pdf(model: TrafficModel, o: Array) -> Array:
-    """(S,) log N(o; means[j], sigmas[j]) for one observation o (O,), via Cholesky."""
-    chol = jnp.linalg.cholesky(model.sigmas)  # (S, O, O)
-    diff = o[None, :] - model.means  # (S, O)
-    z = jax.scipy.linalg.solve_triangular(chol, diff[..., None], lower=True)[..., 0]
-    log_det = 2.0 * jnp.sum(jnp.log(jnp.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
-    obs_dim = model.means.shape[-1]
-    return -0.5 * (obs_dim * jnp.log(2.0 * jnp.pi) + log_det + jnp.sum(z * z, axis=-1))
-
-
 def log_preference(model: TrafficModel) -> Array:
     """(S,) Eq. 7: log P(s_j) = -1/2 (d log 2pi + log|S*| + tr(S*^-1 S_j) + m_j^T S*^-1 m_j),
-    m_j = mu* - mu_j: the expected log density of the preferred Gaussian under state j."""
+    m_j = mu* - mu_j: the expected log density of the preferred Gaussian under state j.
+
+    The reference controller's copy: by inverse and slogdet, it differs from the core's Cholesky
+    form (``aifjax.preference.gaussian_log_preference``, used by ``aif``) by an ulp, and keeps
+    the reference's G bit for bit what was checked against the published traces."""
     inv = jnp.linalg.inv(model.pref_cov)
     _, log_det = jnp.linalg.slogdet(model.pref_cov)
     diff = model.pref_mean[None, :] - model.means  # (S, O)

@@ -13,7 +13,6 @@ import aifjax as ax
 from aifjax.epistemic import gaussian_mi_table
 from aifjax.traffic.model import (
     core_model,
-    gaussian_log_pdf,
     log_preference,
     model_from_dict,
     transitions,
@@ -59,14 +58,15 @@ def test_transitions__action_gives_green_to_its_direction():
     np.testing.assert_array_equal(t[1, 1], m.t_green[1])
 
 
-def test_gaussian_log_pdf__matches_scipy():
+def test_core_model__likelihood_matches_scipy():
     m = load_model().model
     o = jnp.asarray([11.0, 25.3, 2.0])
     expected = [
         multivariate_normal(np.asarray(m.means[j]), np.asarray(m.sigmas[j])).logpdf(np.asarray(o))
         for j in range(6)
     ]
-    np.testing.assert_allclose(gaussian_log_pdf(m, o), expected, rtol=1e-12)
+    got = ax.log_likelihood(jax.tree.map(lambda x: x[0], core_model(m).obs), o)
+    np.testing.assert_allclose(got, expected, rtol=1e-12)
 
 
 def test_log_preference__eq7_and_reference_scaling():
@@ -151,6 +151,8 @@ def test_core_model__one_factor_per_direction_and_jit_equals_eager():
     np.testing.assert_array_equal(cm.initial, m.initial_belief)
     want_k = gaussian_mi_table(obs, "bhattacharyya").kernel
     np.testing.assert_allclose(cm.epistemic.kernel[1], want_k, rtol=1e-12)
+    # the reference controller's Eq. 7 (inverse and slogdet) agrees with the core's to rounding
+    np.testing.assert_allclose(log_preference(m), lp, rtol=1e-13)
     jitted = jax.jit(core_model, static_argnums=1)(m, "bhattacharyya")
     for e, j in zip(jax.tree.leaves(cm), jax.tree.leaves(jitted), strict=True):
         np.testing.assert_allclose(j, e, rtol=1e-12, atol=1e-300)
