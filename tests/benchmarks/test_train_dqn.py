@@ -1,148 +1,83 @@
-"""The DQN training driver (benchmarks.train_dqn) against real SUMO: short truncated runs,
-outputs, exact resumption after an interruption, config checks, evaluation, shipped checkpoints."""
+"""The train_dqn entry point: arguments reach closedloop.training, what it prints, --ship.
+
+One short real run (a tiny network, 2 episodes of 5 ticks); evaluation is faked here (the
+trainer's tests run it against SUMO)."""
 
 from __future__ import annotations
 
-import csv
-import dataclasses
-import os
-import warnings
+import json
+import re
 
-import jax
-import numpy as np
 import pytest
 
 from aifjax.traffic import dqn
 from benchmarks import train_dqn
+from closedloop import training
 
-with warnings.catch_warnings():
-    # libsumo's SWIG types emit a DeprecationWarning at import, and with warnings as errors
-    # (pyproject) that import segfaults; sumo_bridge.pool imports libsumo in the parent process.
-    warnings.simplefilter("ignore", DeprecationWarning)
-    import sumo_bridge  # noqa: F401
+TINY = """
+[dqn]
+hidden = [8, 8]
+buffer_capacity = 100
+batch_size = 4
+learning_starts = 4
+target_sync = 5
 
-# Small network, real SUMO; episodes truncated to 15 decision ticks.
-CFG = dqn.DQNConfig(hidden=(16, 16), buffer_capacity=500, batch_size=8, learning_starts=8,
-                    target_sync=10)  # fmt: skip
-PROTOCOL = dataclasses.replace(train_dqn.TrainingProtocol(), checkpoint_every=2)
-TICKS = 15
-
-
-def _train(out, **kw):
-    args = dict(episodes=4, workers=2, out=out, cfg=CFG, protocol=PROTOCOL, max_ticks=TICKS,
-                progress=False)  # fmt: skip
-    args.update(kw)
-    return train_dqn.train("S2", **args)
+[training]
+checkpoint_every = 1
+"""
 
 
-def _leaves_equal(a, b):
-    la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
-    return len(la) == len(lb) and all(np.array_equal(x, y) for x, y in zip(la, lb, strict=True))
+@pytest.fixture
+def tiny_config(tmp_path):
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY)
+    return path
 
 
-@pytest.fixture(scope="module")
-def full_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("dqn_full")
-    return out, _train(out)
+def test_main__trains_prints_and_ships(tmp_path, tiny_config, capsys, monkeypatch):
+    out = tmp_path / "out"
+    shipped = tmp_path / "checkpoints" / "dqn_S3.ckpt"
+    monkeypatch.setattr(training, "shipped_policy", lambda scenario: shipped)
+    argv = ["--scenario", "3", "--episodes", "2", "--workers", "2", "--max-ticks", "5",
+            "--out", str(out), "--config", str(tiny_config), "--no-progress", "--ship"]  # fmt: skip
+    assert train_dqn.main(argv) == 0
+    printed = capsys.readouterr().out
+    assert printed.startswith("S3: 2 episodes, 2 this session in ")
+    assert f"outputs in {out}" in printed and f"shipped {shipped}" in printed
+    cfg, _ = dqn.load_config(tiny_config)
+    _, meta = dqn.load_policy_with_meta(shipped, cfg)
+    assert meta["run"]["max_ticks"] == 5 and meta["run"]["episodes"] == 2
+    assert shipped.with_suffix(".csv").read_bytes() == (out / "curve.csv").read_bytes()
 
 
-def test_load_config__file_and_errors(tmp_path):
-    cfg, protocol = train_dqn.load_config()
-    assert cfg == dqn.DQNConfig()
-    assert protocol.episodes_for("S1") == 1000 and protocol.episodes_for("S4") == 500
-    assert protocol.seed_base == 42000
+def test_main__ship_before_the_end_is_an_error(tmp_path, tiny_config, monkeypatch):
+    monkeypatch.setattr(training, "train", lambda *a, **kw: training.TrainResult(None, [], 0, 0, 0))
+    argv = ["--scenario", "1", "--out", str(tmp_path), "--config", str(tiny_config), "--ship"]
+    with pytest.raises(SystemExit, match=r"--ship: .*not finished"):
+        train_dqn.main(argv)
+
+
+def test_main__evaluate_prints_the_summary_as_json(tmp_path, tiny_config, capsys, monkeypatch):
+    seen = {}
+
+    def fake_evaluate(scenario, checkpoint, *, seeds, workers, cfg):
+        seen.update(scenario=scenario, checkpoint=checkpoint, seeds=list(seeds), workers=workers,
+                    cfg=cfg)  # fmt: skip
+        return {"scenario": scenario, "dqn_cum_idle_mean": 1.5, "dqn": [{"seed": 1}],
+                "rule_based": [{"seed": 1}]}  # fmt: skip
+
+    monkeypatch.setattr(training, "evaluate", fake_evaluate)
+    ckpt = tmp_path / "p.ckpt"
+    argv = ["--scenario", "s4", "--evaluate", "--checkpoint", str(ckpt), "--eval-seeds", "3",
+            "--workers", "1", "--config", str(tiny_config)]  # fmt: skip
+    assert train_dqn.main(argv) == 0
+    assert json.loads(capsys.readouterr().out) == {"scenario": "S4", "dqn_cum_idle_mean": 1.5}
+    assert seen == dict(scenario="S4", checkpoint=ckpt, seeds=[1, 2, 3], workers=1,
+                        cfg=dqn.load_config(tiny_config)[0])  # fmt: skip
+
+
+def test_main__bad_config_names_the_file(tmp_path):
     bad = tmp_path / "bad.toml"
-    bad.write_text("[dqn]\ngamma = 2.0\n")
-    with pytest.raises(ValueError, match="gamma"):
-        train_dqn.load_config(bad)
-    bad.write_text("[training]\nepisodes = {S1 = 10}\n")
-    with pytest.raises(ValueError, match="episodes"):
-        train_dqn.load_config(bad)
-    with pytest.raises(ValueError, match="scenario"):
-        train_dqn.scenario_name("5")
-    assert train_dqn.scenario_name("s3") == train_dqn.scenario_name(3) == "S3"
-
-
-def test_atomic_write__replaces_whole_file_and_leaves_no_temp(tmp_path):
-    path = tmp_path / "sub" / "x.ckpt"
-    train_dqn.atomic_write_bytes(path, b"old")
-    train_dqn.atomic_write_bytes(path, b"new contents")
-    assert path.read_bytes() == b"new contents"
-    assert sorted(p.name for p in path.parent.iterdir()) == ["x.ckpt"]
-    assert oct(os.stat(path).st_mode & 0o777) == "0o644"
-
-
-def test_train__outputs_curve_and_policy(full_run):
-    out, result = full_run
-    assert {p.name for p in out.iterdir()} >= {"state.ckpt", "policy.ckpt", "curve.csv",
-                                                "curve.png"}  # fmt: skip
-    with (out / "curve.csv").open() as f:
-        rows = list(csv.DictReader(f))
-    assert [int(r["episode"]) for r in rows] == [0, 1, 2, 3]
-    assert [int(r["seed"]) for r in rows] == [42000, 42001, 42002, 42003]
-    assert all(int(r["n_ticks"]) == TICKS for r in rows)
-    # round(0.1 x 4) = 0 decay episodes: epsilon is eps_end throughout
-    assert all(float(r["epsilon"]) == pytest.approx(0.05) for r in rows)
-    assert all(float(r["cum_idle"]) >= 0 for r in rows)
-    assert all(float(r["reward"]) < 0 for r in rows)
-    # 2 sims x 15 ticks per chunk; 14 stored per sim; updates once 8 are stored, 2 per tick
-    assert int(result.learner.buffer.size) == 4 * (TICKS - 1)
-    assert int(rows[-1]["updates"]) == int(result.learner.train.updates) > 0
-    params, meta = train_dqn.load_policy_with_meta(out / "policy.ckpt", CFG)
-    assert _leaves_equal(train_dqn.load_policy(out / "policy.ckpt", CFG), params)
-    assert _leaves_equal(params, result.learner.train.params)
-    assert meta["run"]["scenario"] == "S2" and meta["run"]["max_ticks"] == TICKS
-    assert (out / "curve.png").read_bytes()[:4] == b"\x89PNG"
-
-
-def test_train__resumes_exactly_after_an_interruption(tmp_path, full_run):
-    _, uninterrupted = full_run
-    first = _train(tmp_path, stop_after=2)
-    assert first.episodes_run == 2 and len(first.curve) == 2
-    assert not (tmp_path / "policy.ckpt").exists()  # not finished
-    second = _train(tmp_path)
-    assert second.episodes_run == 2
-    assert _leaves_equal(second.learner.train, uninterrupted.learner.train)
-    assert _leaves_equal(second.learner.buffer, uninterrupted.learner.buffer)
-    strip = [{k: v for k, v in r.items() if k != "wall_s"} for r in second.curve]
-    assert strip == [{k: v for k, v in r.items() if k != "wall_s"} for r in uninterrupted.curve]
-    # finished: running again does nothing more
-    third = _train(tmp_path)
-    assert third.episodes_run == 0 and len(third.curve) == 4
-
-
-def test_train__refuses_a_checkpoint_of_another_run(tmp_path, full_run):
-    out, _ = full_run
-    with pytest.raises(ValueError, match="gamma"):
-        _train(out, cfg=dataclasses.replace(CFG, gamma=0.5))
-    with pytest.raises(ValueError, match="episodes"):
-        _train(out, episodes=6)
-    with pytest.raises(ValueError, match="learning_rate"):
-        train_dqn.load_policy(out / "policy.ckpt", dataclasses.replace(CFG, learning_rate=0.1))
-
-
-@pytest.mark.slow
-def test_evaluate__greedy_dqn_and_rule_based_on_the_same_seeds(full_run):
-    out, _ = full_run
-    # the 4-episode policy is poor and may gridlock the junction: cap the runs at 1500 s
-    report = train_dqn.evaluate("S2", out / "policy.ckpt", seeds=(1, 2), cfg=CFG, max_time=1500)
-    assert report["seeds"] == [1, 2]
-    assert report["rule_based_truncated"] == 2 and report["dqn_truncated"] == 2
-    for name in ("dqn", "rule_based"):
-        runs = report[name]
-        assert [r["seed"] for r in runs] == [1, 2]
-        assert all(r["n_ticks"] == 150 and r["cum_idle"] > 0 for r in runs)
-        assert report[f"{name}_cum_idle_mean"] == pytest.approx(
-            np.mean([r["cum_idle"] for r in runs])
-        )
-    # the rule-based controller switches at most every 2 and at least every 6 evaluations
-    assert all(150 / 6 - 2 <= r["switches"] <= 150 / 2 + 1 for r in report["rule_based"])
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("scenario", ["S1", "S2", "S3"])
-def test_shipped_checkpoint__beats_rule_based_idle_on_10_seeds(scenario):
-    path = train_dqn.default_policy_path(scenario)
-    assert path.is_file(), f"the shipped DQN checkpoint {path} is missing"
-    report = train_dqn.evaluate(scenario, seeds=tuple(range(1, 11)))
-    assert report["dqn_cum_idle_mean"] < report["rule_based_cum_idle_mean"], report
+    bad.write_text("[dqn]\ngamma = 1.5\n")
+    with pytest.raises(dqn.DQNConfigError, match=re.escape(str(bad)) + ".*gamma"):
+        train_dqn.main(["--scenario", "1", "--config", str(bad)])

@@ -1,12 +1,10 @@
-"""DQN baseline (SPEC 7): config, input/reward, network, replay buffer, update, epsilon, learning
-on a tiny fake environment, determinism, checkpoints and the controller adapter."""
+"""DQN baseline (SPEC 7): input/reward, network, replay buffer, update, epsilon, learning on a tiny
+fake environment, determinism. Config, checkpoints and the controller: test_dqn_files.py."""
 
 from __future__ import annotations
 
-import dataclasses
 import functools
-import tomllib
-from pathlib import Path
+import hashlib
 
 import hypothesis.strategies as st
 import jax
@@ -16,10 +14,7 @@ import pytest
 from hypothesis import given, settings
 
 from aifjax.traffic import dqn
-from aifjax.traffic.controller import get_controller
 from aifjax.traffic.types import Measurement, Observation
-
-REPO = Path(__file__).resolve().parents[3]
 
 # A small config for the learning tests: same code paths, a fraction of the cost.
 SMALL = dqn.DQNConfig(
@@ -61,54 +56,6 @@ def _transitions(n, seed=0, obs_dim=dqn.OBS_DIM):
         next_obs=jnp.asarray(rng.normal(size=(n, obs_dim)), jnp.float32),
         done=jnp.zeros((n,), jnp.float32),
     )
-
-
-# ---------------------------------------------------------------------------------------------
-# Config
-
-
-def test_config__defaults_are_spec7():
-    cfg = dqn.DQNConfig()
-    assert cfg.hidden == (128, 128)
-    assert (cfg.buffer_capacity, cfg.batch_size, cfg.learning_starts) == (50_000, 64, 64)
-    assert (cfg.learning_rate, cfg.gamma, cfg.target_sync) == (1e-3, 0.99, 360)
-    assert (cfg.eps_start, cfg.eps_end, cfg.eps_decay_fraction) == (1.0, 0.05, 0.1)
-    assert (cfg.reward_idle, cfg.reward_co2, cfg.reward_bus) == (1.0, 1e-4, 0.5)
-    assert cfg.max_time == 4000.0
-
-
-def test_config__toml_file_equals_defaults():
-    table = tomllib.loads((REPO / "configs" / "models" / "dqn.toml").read_text())
-    assert dqn.config_from_dict(table["dqn"]) == dqn.DQNConfig()
-    assert table["training"]["episodes"] == {"S1": 1000, "S2": 500, "S3": 1000, "S4": 500}
-    assert table["training"]["seed_base"] == 42000
-
-
-def test_config__dict_round_trip_and_hash():
-    cfg = dataclasses.replace(SMALL, hidden=(16, 8, 4))
-    assert dqn.config_from_dict(dqn.config_to_dict(cfg)) == cfg
-    assert dqn.config_hash(cfg) == dqn.config_hash(dqn.config_from_dict(dqn.config_to_dict(cfg)))
-    assert dqn.config_hash(cfg) != dqn.config_hash(SMALL)
-
-
-@pytest.mark.parametrize(
-    ("table", "field"),
-    [
-        ({"hiden": [128]}, "hiden"),
-        ({"hidden": []}, "hidden"),
-        ({"hidden": "128"}, "hidden"),
-        ({"batch_size": 0}, "batch_size"),
-        ({"batch_size": 64.0}, "batch_size"),
-        ({"gamma": 1.0}, "gamma"),
-        ({"learning_rate": -1.0}, "learning_rate"),
-        ({"eps_end": 1.5}, "eps_end"),
-        ({"learning_starts": 10, "buffer_capacity": 5}, "learning_starts"),
-        ({"max_time": float("nan")}, "max_time"),
-    ],
-)
-def test_config__bad_field_names_the_field(table, field):
-    with pytest.raises(ValueError, match=field):
-        dqn.config_from_dict(table)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -164,7 +111,7 @@ def test_reward__batched_equals_single_and_uses_config_weights():
     batched = dqn.reward(m)
     singles = [dqn.reward(jax.tree.map(lambda x, i=i: x[i], m)) for i in range(2)]
     np.testing.assert_allclose(batched, singles)
-    only_idle = dataclasses.replace(dqn.DQNConfig(), reward_co2=0.0, reward_bus=0.0)
+    only_idle = dqn.DQNConfig().replace(reward_co2=0.0, reward_bus=0.0)
     np.testing.assert_allclose(dqn.reward(m, only_idle), [-7.0, -10.0])
 
 
@@ -299,7 +246,8 @@ def test_update__jit_equals_nojit_and_lowers_loss_on_a_fixed_batch():
     state = dqn.train_init(jax.random.key(0), cfg)
     batch = _transitions(32, seed=5)._replace(reward=jnp.linspace(-1.0, 1.0, 32))
     jitted, _ = dqn.update(cfg, state, batch)
-    plain, _ = dqn._update(cfg, state, batch)  # the same maths, op by op
+    with jax.disable_jit():
+        plain, _ = dqn.update(cfg, state, batch)  # the same maths, op by op
     for a, b in zip(jax.tree.leaves(jitted), jax.tree.leaves(plain), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
     losses = []
@@ -310,7 +258,7 @@ def test_update__jit_equals_nojit_and_lowers_loss_on_a_fixed_batch():
 
 
 def test_update__target_synced_every_target_sync_updates():
-    cfg = dataclasses.replace(SMALL, target_sync=3)
+    cfg = SMALL.replace(target_sync=3)
     state = dqn.train_init(jax.random.key(0), cfg)
     batch = _transitions(32, seed=6)
 
@@ -352,6 +300,19 @@ def test_epsilon__spec7_schedule():
         jax.jit(functools.partial(dqn.epsilon, cfg, episodes=500))(jnp.asarray(10)),
         dqn.epsilon(cfg, 10, 500),
     )
+
+
+def test_epsilon__the_exact_float32_schedule_of_the_shipped_training():
+    # Exploration draws compare against these floats, so they are pinned: the sha256 of
+    # epsilon(e) for e = 0..999 of 1,000 episodes as computed when the checkpoints were trained
+    # (eps_start + (eps_end - eps_start) * clip(e / 100, 0, 1) in float32; its plateau is
+    # 1 - float32(0.95), not float32(0.05) as optax.linear_schedule would give).
+    eps = np.asarray(dqn.epsilon(dqn.DQNConfig(), jnp.arange(1000), 1000))
+    assert eps.dtype == np.float32
+    assert hashlib.sha256(eps.tobytes()).hexdigest() == (
+        "43651c344352d5df539fcdccd824a773e3b9892410e0cab3dd3c82c849708109"
+    )
+    assert eps[-1] == np.float32(1) - np.float32(0.95) != np.float32(0.05)
 
 
 def test_epsilon__tiny_runs_and_bad_episodes():
@@ -461,73 +422,3 @@ def test_train_tick__inactive_slots_store_and_update_nothing():
     np.testing.assert_array_equal(learner.has_prev, [False, False, True])
     with pytest.raises(ValueError, match="obs_vec"):
         dqn.train_tick(SMALL, jax.random.key(0), learner, jnp.ones((2, 6)), jnp.zeros(3), active, 0)
-
-
-# ---------------------------------------------------------------------------------------------
-# Checkpoints
-
-
-def test_checkpoint__round_trips_the_learner_and_meta():
-    learner, _ = _bandit_train(SMALL, jax.random.key(3), 40)  # 40: compiled above
-    meta = {"episode": 12, "curve": [[0, 1.0, -3.5]]}
-    data = dqn.checkpoint_to_bytes(SMALL, learner, meta)
-    template = dqn.learner_init(jax.random.key(99), SMALL, N_SIMS)
-    restored, restored_meta = dqn.checkpoint_from_bytes(SMALL, template, data)
-    assert restored_meta == meta
-    assert jax.tree.structure(restored) == jax.tree.structure(learner)
-    for x, y in zip(jax.tree.leaves(restored), jax.tree.leaves(learner), strict=True):
-        assert x.dtype == y.dtype
-        np.testing.assert_array_equal(x, y)
-    config, stored_meta = dqn.checkpoint_config(data)
-    assert config == dqn.config_to_dict(SMALL) and stored_meta == meta
-    # training continues from the restored state exactly as from the original
-    obs = jnp.ones((N_SIMS, 6))
-    args = (jnp.zeros(N_SIMS), jnp.ones(N_SIMS, bool), 0.1)
-    a = dqn.train_tick(SMALL, jax.random.key(5), learner, obs, *args)[0]
-    b = dqn.train_tick(SMALL, jax.random.key(5), restored, obs, *args)[0]
-    np.testing.assert_array_equal(a.train.params["params"]["Dense_2"]["bias"],
-                                  b.train.params["params"]["Dense_2"]["bias"])  # fmt: skip
-
-
-def test_checkpoint__config_mismatch_names_the_fields():
-    params = dqn.network_init(jax.random.key(0), SMALL)
-    data = dqn.checkpoint_to_bytes(SMALL, params)
-    other = dataclasses.replace(SMALL, gamma=0.9, target_sync=7)
-    with pytest.raises(ValueError, match="gamma") as err:
-        dqn.checkpoint_from_bytes(other, params, data)
-    assert "target_sync" in str(err.value) and "hidden" not in str(err.value)
-    with pytest.raises(ValueError, match="not a DQN checkpoint"):
-        dqn.checkpoint_from_bytes(SMALL, params, b"garbage")
-    wrong_shape = dqn.network_init(jax.random.key(0), dataclasses.replace(SMALL, hidden=(8, 8)))
-    with pytest.raises(ValueError, match="shape"):
-        dqn.checkpoint_from_bytes(SMALL, wrong_shape, data)
-
-
-# ---------------------------------------------------------------------------------------------
-# Controller adapter
-
-
-def test_controller__registry_greedy_and_vmapped():
-    ctrl = get_controller("dqn")
-    assert ctrl.name == "dqn" and ctrl.light_policy == "every_tick"
-    params = dqn.network_init(jax.random.key(4), SMALL)
-    state = ctrl.init(params)
-    rng = np.random.default_rng(0)
-    obs = Observation(
-        count=jnp.asarray(rng.integers(0, 30, (8, 2))),
-        co2=jnp.asarray(rng.uniform(0, 8e4, (8, 2))),
-        bus=jnp.asarray(rng.integers(0, 3, (8, 2))),
-    )
-    states = jax.tree.map(lambda x: jnp.broadcast_to(x, (8, *x.shape)), state)
-    keys = jax.random.split(jax.random.key(0), 8)
-    new, actions, trace = jax.jit(jax.vmap(ctrl.step, in_axes=(None, 0, 0, 0)))(
-        params, states, obs, keys
-    )
-    x = np.concatenate([obs.count, obs.co2, obs.bus], axis=1)
-    np.testing.assert_array_equal(actions, np.argmax(_np_q(params, x), axis=1))
-    np.testing.assert_array_equal(new.last_action, actions)
-    assert trace.q.shape == (8, 2) and actions.dtype == jnp.int32
-    one = ctrl.step(params, state, jax.tree.map(lambda v: v[0], obs), keys[0])
-    assert int(one[1]) == int(actions[0])
-    with pytest.raises(ValueError, match="one simulation"):
-        ctrl.step(params, state, obs, keys[0])
