@@ -3,11 +3,15 @@
 The benchmark floors (bare SUMO, the relay and echo floors) are in sumo_bridge.floors.
 
 Public API:
-    load_scenario(name_or_path, disturbances=None) -> Scenario
+    load_scenario(name_or_path, disturbances=None) -> Scenario   ("paper", "resco/cologne8", ...)
+    user_network(net_file, route_files, signals_file=None) -> Scenario (a network scenario)
+    signal_plans(scenario) -> (L,) LightPlan of a network scenario's controlled lights
     build_scenario(scenario, cache_dir=None) -> SumoFiles
     SumoPool(scenario, workers=2, timeout_s=60.0, *, max_ticks=None, max_time=None)
         .start(seeds, *, batch_size=None, initial_phase="scenario", initial_duration=None)
+        .start(seeds, *, batch_size=None, detection_m=200.0, light_policy="every_tick")  (network)
         .tick(phases, min_ready=None) -> TickBatch; .launch(row, seed, ...)
+        .tick(actions (B, L), min_ready=None) -> NetTickBatch; .plans  (network)
         .result(row) -> RunSummary | RunFailure; .ticks(row) -> {field: (T, ...)}
         .summaries() -> [RunSummary | RunFailure]; .close()
     RowFeeder(pool, seeds, *, with_ticks=False, **light): .first, .turn_over(batch), .finished
@@ -17,11 +21,14 @@ Public API:
 
 from sumo_bridge.feeder import RowFeeder, RunResult, run_batch
 from sumo_bridge.generate import SumoFiles, build_scenario, sumo_version
+from sumo_bridge.netscenario import signal_plans, user_network
 from sumo_bridge.pool import SumoPool, action_phases
-from sumo_bridge.scenario import Disturbances, Scenario, ScenarioError, load_scenario
+from sumo_bridge.scenario import Disturbances, Scenario, ScenarioError, Signals, load_scenario
+from sumo_bridge.signals import LightPlan
 from sumo_bridge.types import (
     LEAVE_LIGHT,
     BridgeError,
+    NetTickBatch,
     RunFailure,
     RunSummary,
     TickBatch,
@@ -32,12 +39,15 @@ __all__ = [
     "LEAVE_LIGHT",
     "BridgeError",
     "Disturbances",
+    "LightPlan",
+    "NetTickBatch",
     "RowFeeder",
     "RunFailure",
     "RunResult",
     "RunSummary",
     "Scenario",
     "ScenarioError",
+    "Signals",
     "SumoFiles",
     "SumoPool",
     "TickBatch",
@@ -46,5 +56,7 @@ __all__ = [
     "build_scenario",
     "load_scenario",
     "run_batch",
+    "signal_plans",
     "sumo_version",
+    "user_network",
 ]

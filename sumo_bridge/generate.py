@@ -226,7 +226,8 @@ def build_scenario(scenario: Scenario, cache_dir: Path | str | None = None) -> S
     and light), or generated and cached."""
     net = scenario.network
     if not isinstance(net, GeneratedNetwork):
-        check_network(scenario, net.net_file)
+        if not scenario.is_network:  # a network scenario was checked when it was loaded
+            check_network(scenario, net.net_file)
         return SumoFiles(net.net_file, net.route_files)
     root = Path(cache_dir) if cache_dir is not None else CACHE_DIR
     key = scenario.content_hash(extra=f"sumo={sumo_version()};gen={GENERATOR_VERSION}")

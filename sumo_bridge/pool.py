@@ -2,8 +2,11 @@
 
 Each worker (sumo_bridge.slots) hosts one simulation at a time. `tick(phases) -> TickBatch` has
 fixed shapes (B,) and (B, D), where B is the batch size given to `start` (at most the number of
-workers; rows beyond the seeds are padding, done from the start). Rows whose runs ended are masked
-(`done`), never dropped, so the controller sees the same shapes from the first tick to the last.
+workers; rows beyond the seeds are padding, done from the start). On a network scenario
+`tick(actions)` takes (B, L) greens and returns a `NetTickBatch` (B, L, N / K), and `plans` holds
+the controlled lights' signal plans (None for the junction; sumo_bridge.layouts). Rows whose runs
+ended are masked (`done`), never dropped, so the controller sees the same shapes from the first
+tick to the last.
 In lockstep (`min_ready=None`) every running row answers each call; streaming (`min_ready=k`)
 returns as soon as k rows have, and the others are still stepping (neither valid nor done).
 `launch(row, seed)` starts a new run in a row whose run has ended; its first tick arrives with a
@@ -24,8 +27,10 @@ thread that outlives it, e.g. the main thread). Workers are not bound to a scena
 
 Per tick a phase code goes down and a fixed-layout record comes up (sumo_bridge.wire), each one
 read syscall. Measurement per tick (SPEC 4, sumo_bridge.measure) is "edge" (per-edge aggregates,
-the default) or "ordered" (the published summation order). With no more workers than cores, a
-worker polls for `spin_s` before it sleeps on its pipe (SPIN_S).
+the default) or "ordered" (the published summation order); a network's is RESCO's
+(sumo_bridge.netmeasure). With no more workers than cores, a worker polls for `spin_s` before it
+sleeps on its pipe (SPIN_S). The module is over 400 lines because supervision, streaming and the
+per-tick bookkeeping share the pool's state; what differs per kind of scenario is in layouts.
 """
 
 from __future__ import annotations
@@ -40,21 +45,21 @@ from typing import Any
 
 import numpy as np
 
-from sumo_bridge import wire
 from sumo_bridge.generate import SumoFiles, build_scenario, check_network, sumo_version
+from sumo_bridge.layouts import JunctionLayout, NetLayout
+from sumo_bridge.netscenario import signal_plans
 from sumo_bridge.runs import Run
 from sumo_bridge.scenario import Scenario
 from sumo_bridge.slots import SPIN_S, Slot, Waiting, stop_all
 from sumo_bridge.types import (
     LEAVE_LIGHT,
     BridgeError,
+    NetTickBatch,
     Reply,
     RunConfig,
     RunFailure,
     RunSummary,
     TickBatch,
-    empty_batch,
-    write_record,
 )
 
 log = logging.getLogger("sumo_bridge")
@@ -77,12 +82,39 @@ def action_phases(scenario: Scenario, actions: np.ndarray, set_mask: np.ndarray 
     return phases.astype(np.int32)
 
 
-def _light(initial_phase: int | str | None, initial_duration: float | None) -> dict[str, Any]:
-    """RunConfig overrides for the initial light ("scenario": the scenario's phase)."""
-    overrides: dict[str, Any] = {"initial_duration": initial_duration}
-    if initial_phase != "scenario":
-        overrides["initial_phase"] = initial_phase
-    return overrides
+DETECTION_M = 200.0  # a network run's default detection distance (RESCO's learners, max-pressure)
+LIGHT_POLICIES = ("every_tick", "on_switch", "program")
+Batch = TickBatch | NetTickBatch
+
+
+def _light(
+    network: bool,
+    initial_phase: int | str | None,
+    initial_duration: float | None,
+    detection_m: float | None,
+    light_policy: str | None,
+) -> dict[str, Any]:
+    """RunConfig overrides for the lights: the junction's initial light ("scenario": the
+    scenario's phase), a network's detection distance and light policy."""
+    if not network:
+        if detection_m is not None or light_policy is not None:
+            raise ValueError("detection_m and light_policy are options of a network scenario")
+        overrides: dict[str, Any] = {"initial_duration": initial_duration}
+        if initial_phase != "scenario":
+            overrides["initial_phase"] = initial_phase
+        return overrides
+    if initial_phase != "scenario" or initial_duration is not None:
+        raise ValueError(
+            "initial_phase and initial_duration are the junction's options; a network run "
+            "starts every light in its green 0"
+        )
+    policy = "every_tick" if light_policy is None else light_policy
+    if policy not in LIGHT_POLICIES:
+        raise ValueError(f"light_policy: expected one of {LIGHT_POLICIES}, got {light_policy!r}")
+    d = DETECTION_M if detection_m is None else float(detection_m)
+    if not d > 0:
+        raise ValueError(f"detection_m: expected > 0, got {detection_m}")
+    return {"detection_m": d, "light_policy": policy}
 
 
 class SumoPool:
@@ -123,7 +155,7 @@ class SumoPool:
         self.sumo_version = sumo_version()
         self.errors: list[BridgeError] = []
         self._slots: list[Slot | None] = [None] * workers
-        self._batch: TickBatch | None = None
+        self._batch: Batch | None = None
         # Per-tick bookkeeping, kept up to date instead of rescanned: the rows whose fresh record
         # waits for a phase, and the rows whose worker has an outstanding message.
         self._ready: list[int] = []
@@ -155,7 +187,13 @@ class SumoPool:
         if self._rows and not self.all_done:
             raise RuntimeError("set_scenario() while runs are still live")
         self.files: SumoFiles = build_scenario(scenario, self._cache_dir)
-        self.num_phases = check_network(scenario, self.files.net_file)
+        # the controlled lights' plans (light order) of a network scenario; None: the junction
+        self.plans = signal_plans(scenario) if scenario.is_network else None
+        if self.plans is None:
+            self.num_phases = check_network(scenario, self.files.net_file)
+            self._layout: JunctionLayout | NetLayout = JunctionLayout(self.num_phases)
+        else:
+            self._layout = NetLayout(self.plans)
         self.scenario = scenario
 
     @property
@@ -189,15 +227,16 @@ class SumoPool:
 
     def run_config(self, seed: int, **overrides: Any) -> RunConfig:
         sc, files = self.scenario, self.files
+        network = self.plans is not None
         cfg = RunConfig(
             scenario=sc.label,
             seed=int(seed),
             net_file=files.net_file,
             route_files=files.route_files,
-            directions=sc.directions,
-            tls_id=sc.signal.tls_id,
+            directions=sc.directions,  # type: ignore[arg-type]
+            tls_id="" if sc.signal is None else sc.signal.tls_id,
             sumo_version=self.sumo_version,
-            initial_phase=sc.signal.start_phase,
+            initial_phase=None if sc.signal is None else sc.signal.start_phase,
             begin=sc.simulation.begin,
             end=sc.simulation.end,
             time_to_teleport=sc.simulation.time_to_teleport,
@@ -209,8 +248,15 @@ class SumoPool:
             measure_mode=self.measure_mode,
             trip_outputs=self.trip_outputs,
             out_root=self.out_root,
+            plans=self.plans or (),
+            yellow_s=sc.signals.yellow_s if network else 3,  # type: ignore[union-attr]
         )
         return replace(cfg, **overrides)
+
+    def program_config(self, seed: int, **overrides: Any) -> RunConfig:
+        """A run with the lights left to the net's own programs (the benchmark floors)."""
+        light = {"light_policy": "program"} if self.plans is not None else {"initial_phase": None}
+        return self.run_config(seed, **light, **overrides)
 
     def start(
         self,
@@ -219,14 +265,20 @@ class SumoPool:
         batch_size: int | None = None,
         initial_phase: int | str | None = "scenario",
         initial_duration: float | None = None,
+        detection_m: float | None = None,
+        light_policy: str | None = None,
         faults: dict[int, tuple[str, int, int]] | None = None,
-    ) -> TickBatch:
-        """Start one run per seed (row i = seeds[i]) and return the first tick (t = interval).
+    ) -> Batch:
+        """Start one run per seed (row i = seeds[i]) and return the first tick.
 
-        The initial light is set before the first step: `initial_phase` (default: the scenario's,
-        EW green; None leaves the program alone) and optionally `initial_duration` (s). Rows from
-        len(seeds) to batch_size are padding, done from the start. `faults` is a test hook:
-        row -> (kind "raise" | "hang" | "exit", at_tick, number of attempts it hits).
+        Junction (first tick at t = interval): the initial light is set before the first step,
+        `initial_phase` (default: the scenario's, EW green; None leaves the program alone) and
+        optionally `initial_duration` (s). Network (first tick: the observation at begin, every
+        light in green 0): `detection_m` (default 200 m) and `light_policy` ("every_tick"
+        (default) or "on_switch": the driver's greens, RESCO's protocol; "program": the net's
+        own programs, actions ignored). Rows from len(seeds) to batch_size are padding, done
+        from the start. `faults` is a test hook: row -> (kind "raise" | "hang" | "exit",
+        at_tick, number of attempts it hits).
         """
         if self._closed:
             raise RuntimeError("SumoPool is closed")
@@ -240,11 +292,13 @@ class SumoPool:
             )
         if len(set(int(s) for s in seeds)) != len(seeds):
             raise ValueError(f"seeds: duplicates in {list(seeds)}")
-        overrides = _light(initial_phase, initial_duration)
+        overrides = _light(
+            self.plans is not None, initial_phase, initial_duration, detection_m, light_policy
+        )
         faults = faults or {}
         self._rows = [None] * b
         self._ready = []
-        batch = empty_batch(b)
+        batch = self._layout.empty(b)
         batch.done[:] = True
         self._batch = batch
         for i, seed in enumerate(seeds):
@@ -258,8 +312,11 @@ class SumoPool:
         *,
         initial_phase: int | str | None = "scenario",
         initial_duration: float | None = None,
+        detection_m: float | None = None,
+        light_policy: str | None = None,
     ) -> None:
-        """Start a new run of `seed` in batch row `row`, whose last run has ended (streaming).
+        """Start a new run of `seed` in batch row `row`, whose last run has ended (streaming);
+        the light options as in `start`.
 
         Returns at once; the run's first tick arrives in a later `tick()` batch (valid, tick 1).
         Until then the row is in flight: neither valid nor done. Read the previous run's
@@ -276,7 +333,9 @@ class SumoPool:
         live = {r.cfg.seed for r in self._rows if r is not None and not r.done}
         if int(seed) in live:
             raise ValueError(f"seed: {seed} is already running in another row")
-        overrides = _light(initial_phase, initial_duration)
+        overrides = _light(
+            self.plans is not None, initial_phase, initial_duration, detection_m, light_policy
+        )
         self._launch(row, self.run_config(seed, **overrides), None)
 
     def result(self, row: int) -> RunSummary | RunFailure:
@@ -288,18 +347,13 @@ class SumoPool:
 
     def ticks(self, row: int) -> dict[str, np.ndarray]:
         """The ticks delivered by the run in batch row `row` (so far, if it is running), decoded
-        in one call: TickBatch fields with a leading T (`valid` all true, `done` all false) and
-        "phase_set" (T,), the code sent after each tick (-1 also where none was sent yet)."""
+        in one call: the batch's fields with a leading T (`valid` all true, `done` all false) and
+        "phase_set" (T,) or (T, L), the codes sent after each tick (-1 also where none was sent
+        yet)."""
         r = self._row(row)
         if r is None or self._batch is None:
             raise RuntimeError(f"ticks(): row {row} holds no run")
-        rec = wire.unpack_records(r.records)
-        n = rec.shape[0]
-        out = {f: np.asarray(rec[f], dtype=getattr(self._batch, f).dtype) for f in rec.dtype.names}
-        out["valid"], out["done"] = np.ones(n, bool), np.zeros(n, bool)
-        sent = np.full(n, LEAVE_LIGHT, np.int32)
-        sent[: min(n, len(r.phases))] = r.phases[:n]
-        return {**{f: out[f] for f in TickBatch._fields}, "phase_set": sent}
+        return self._layout.decode(r.records, r.phases, self._batch)  # type: ignore[arg-type]
 
     def _row(self, row: int) -> Run | None:
         return self._rows[row] if self._rows and 0 <= row < len(self._rows) else None
@@ -310,9 +364,10 @@ class SumoPool:
         self._batch.done[i] = False
         self._send(i, ("start", self._rows[i].config()))
 
-    def tick(self, phases: np.ndarray | Sequence[int], min_ready: int | None = None) -> TickBatch:
+    def tick(self, phases: np.ndarray | Sequence[int], min_ready: int | None = None) -> Batch:
         """Set the phase of each row that was valid in the last batch (-1 = leave the light
-        alone) and step it to its next decision; the other rows' entries are ignored.
+        alone) and step it to its next decision; the other rows' entries are ignored. On a
+        network, `phases` is (B, L) int: a green per light (action index), -1 = keep.
 
         Lockstep (`min_ready=None`): wait for every running row. Streaming (`min_ready=k`):
         return once k rows have answered (fewer if fewer are running), with every other answer
@@ -322,17 +377,8 @@ class SumoPool:
             raise RuntimeError("tick() before start()")
         if min_ready is not None and min_ready < 1:
             raise ValueError(f"min_ready: expected None or >= 1, got {min_ready}")
-        phases = np.asarray(phases)
-        b = self._batch.done.shape[0]
-        if phases.shape != (b,) or phases.dtype.kind not in "iu":
-            raise ValueError(f"phases: expected ({b},) integers, got {phases.dtype} {phases.shape}")
-        codes = phases.tolist()
-        ready, top = self._ready, self.num_phases
-        for i in ready:  # validate every row before any worker moves
-            if not LEAVE_LIGHT <= codes[i] < top:
-                raise ValueError(
-                    f"phases[{i}]: expected -1 or a phase index below {top}, got {codes[i]}"
-                )
+        ready = self._ready
+        codes = self._layout.codes(np.asarray(phases), self._batch.done.shape[0], ready)
         self._ready = []
         rows, slots, send, wait_s = self._rows, self._slots, self._waiting.send, self.timeout_s
         for i in ready:
@@ -359,7 +405,7 @@ class SumoPool:
         assert slot is not None
         self._waiting.send(i, slot, msg, self.timeout_s if timeout_s is None else timeout_s)
 
-    def _collect(self, need: int) -> TickBatch:
+    def _collect(self, need: int) -> Batch:
         """Replies of at least `need` outstanding rows, applied; the batch as a copy."""
         batch = self._batch
         assert batch is not None
@@ -368,7 +414,7 @@ class SumoPool:
             while kind in ("crash", "hang", "error"):
                 kind, payload = self._recover(i, kind, payload)
             self._apply(i, kind, payload)
-        return TickBatch(*(a.copy() for a in batch))
+        return type(batch)(*(a.copy() for a in batch))
 
     def _replace_worker(self, i: int) -> None:
         slot = self._slots[i]
@@ -397,7 +443,7 @@ class SumoPool:
         assert row is not None and batch is not None
         if kind == "rec":
             row.records.append(payload)
-            write_record(batch, i, wire.unpack_record(payload))
+            self._layout.write(batch, i, payload)  # type: ignore[arg-type]
             batch.valid[i] = True
             self._ready.append(i)
         elif kind == "done":

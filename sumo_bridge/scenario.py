@@ -1,15 +1,18 @@
 """Scenario configs: TOML files in configs/scenarios/ loaded into frozen, validated dataclasses.
 
 A scenario names a network (generated from nodes/edges/connections, or a user's own `.net.xml` and
-`.rou.xml`), the signal (traffic-light id, program, SUMO phase index per action), the incoming edges
-of each direction (order NS, EW), vehicle types and demand streams (generated networks only), the
-simulation options and the disturbance toggles (SPEC 3). Relative paths resolve against the
-repository root (the folder that holds `configs/`).
+`.rou.xml`), the simulation options and the disturbance toggles (SPEC 3), and how its lights are
+driven: either the paper's junction (`[signal]`: traffic-light id, program, SUMO phase index per
+action; `[directions]`: the incoming edges of NS and EW; vehicle types and demand streams for
+generated networks), or a network's signal protocol (`[signals]`: the controlled lights, their
+greens, the yellow time; checked against the net in sumo_bridge.netscenario). Relative paths
+resolve against the repository root (the folder that holds `configs/`).
 
 A file is validated in two steps: its TOML schema (msgspec Structs: types, ranges, required and
 unknown keys), then what a type cannot say (references between tables, files on disk); either
-error reads "file: field: what". The module is long (~500 lines) because the scenario's types,
-its schema and those checks are one file format and change together.
+error reads "file: field: what". The module is long (~560 lines) because the scenario's types,
+its schema and those checks are one file format and change together (a network scenario's checks
+against its net and routes are in sumo_bridge.netscenario).
 """
 
 from __future__ import annotations
@@ -152,19 +155,44 @@ class Disturbances:
     accident_edge: str = "east_in"
     accident_window_m: float = 10.0
     accident_duration_s: float = 300.0
-    name: str = ""  # S1..S4 when taken from disturbances.toml
+    name: str = ""  # S0..S4 when taken from disturbances.toml
+    # the sensor channel's noise (SPEC 3's detection and occlusion); False: clean detectors (S0)
+    noise: bool = True
+
+
+# a network scenario's accident edge by default: its busiest controlled approach at arm time
+BUSIEST = "busiest"
+RESCO_TABLE = "../shared/resco/resco_signals.json"
+
+
+@dataclass(frozen=True)
+class Signals:
+    """A network's signal protocol (RESCO.md 2-3): which lights the driver controls (the others
+    keep their own programs), their greens, and the yellow between two greens."""
+
+    controlled: tuple[str, ...] = ()  # in light order; () = every light of the network
+    greens: Literal["derived", "resco"] = "derived"  # net_plan, or RESCO's table (resco_map)
+    listed: tuple[tuple[str, tuple[str, ...]], ...] = ()  # (tls, green states): given greens
+    resco_map: str = ""  # key in the RESCO table (greens = "resco")
+    resco_table: str = ""  # absolute path of resco_signals.json
+    yellow_s: int = 3  # Y
 
 
 @dataclass(frozen=True)
 class Scenario:
     name: str
     network: GeneratedNetwork | NetworkFiles
-    signal: Signal
-    directions: tuple[tuple[str, ...], tuple[str, ...]]  # incoming edges of (NS, EW)
+    signal: Signal | None  # the paper's junction; None for a network scenario
+    directions: tuple[tuple[str, ...], ...]  # incoming edges of (NS, EW); () for a network
     simulation: SimulationOptions = field(default_factory=SimulationOptions)
     disturbances: Disturbances = field(default_factory=Disturbances)
     vtypes: tuple[VType, ...] = ()
     demand: Demand | None = None
+    signals: Signals | None = None  # a network scenario's signal protocol
+
+    @property
+    def is_network(self) -> bool:
+        return self.signals is not None
 
     @property
     def label(self) -> str:
@@ -180,14 +208,17 @@ class Scenario:
         return dataclasses.asdict(self)
 
     def content_hash(self, extra: str = "") -> str:
-        """Hash of what the generated SUMO files depend on (network, signal, vtypes, demand)."""
+        """Hash of what the generated SUMO files depend on (network, signal, vtypes, demand),
+        and a network scenario's signal protocol."""
         key = {
             "network": dataclasses.asdict(self.network),
-            "signal": dataclasses.asdict(self.signal),
+            "signal": None if self.signal is None else dataclasses.asdict(self.signal),
             "vtypes": [dataclasses.asdict(v) for v in self.vtypes],
             "demand": None if self.demand is None else dataclasses.asdict(self.demand),
             "extra": extra,
         }
+        if self.signals is not None:  # absent for the junction: its hashes stay as they were
+            key["signals"] = dataclasses.asdict(self.signals)
         blob = json.dumps(key, sort_keys=True, separators=(",", ":")).encode()
         return hashlib.sha256(blob).hexdigest()[:20]
 
@@ -277,6 +308,7 @@ class _Disturbances(_Toml):
     accident_edge: str | UnsetType = UNSET
     accident_window_m: PositiveFloat | UnsetType = UNSET
     accident_duration_s: PositiveFloat | UnsetType = UNSET
+    noise: bool | UnsetType = UNSET
 
 
 class _VType(_Toml):
@@ -306,11 +338,20 @@ class _Demand(_Toml):
     seed: int = 0
 
 
+class _Signals(_Toml):
+    controlled: Literal["all"] | tuple[str, ...] = "all"
+    greens: Literal["derived", "resco"] | dict[str, tuple[str, ...]] = "derived"
+    resco_map: str | None = None
+    resco_table: str = RESCO_TABLE
+    yellow_s: NonNegative = 3
+
+
 class _Scenario(_Toml):
     name: str
     network: _Generated | _Files
-    signal: _Signal
-    directions: _Directions
+    signal: _Signal | None = None
+    directions: _Directions | None = None
+    signals: _Signals | None = None
     simulation: _Simulation = _Simulation()
     disturbances: _Disturbances = _Disturbances()
     vtypes: tuple[_VType, ...] = ()
@@ -393,7 +434,7 @@ def _disturbances(source: str, where: str, d: _Disturbances, base: Disturbances)
 
 
 def load_disturbances(name: str, base: Disturbances | None = None) -> Disturbances:
-    """A named disturbance set (S1..S4) from configs/scenarios/disturbances.toml over `base`."""
+    """A named disturbance set (S0..S4) from configs/scenarios/disturbances.toml over `base`."""
     source = str(DISTURBANCES_FILE)
     with open(DISTURBANCES_FILE, "rb") as f:
         table = tomllib.load(f)
@@ -438,6 +479,17 @@ def parse_scenario(table: dict, source: str = "<scenario>") -> Scenario:
     generated = isinstance(net, _Generated)
     network = _generated(source, net) if generated else _files(source, net)
     raw: _Scenario = _convert(table, _Scenario, source)
+    if raw.signals is not None:  # a network scenario (its checks read the net: another module)
+        from sumo_bridge.netscenario import network_scenario
+
+        return network_scenario(source, raw, network)
+    for key, value in (("signal", raw.signal), ("directions", raw.directions)):
+        if value is None:
+            raise _fail(
+                source,
+                key,
+                "missing: a junction needs [signal] and [directions], a network [signals]",
+            )
     sig = raw.signal
     program = tuple(Phase(p.state, p.duration) for p in sig.program)
     if generated:
@@ -483,12 +535,17 @@ def parse_scenario(table: dict, source: str = "<scenario>") -> Scenario:
 
 
 def load_scenario(name_or_path: str | Path, disturbances: str | None = None) -> Scenario:
-    """Load `configs/scenarios/<name>.toml` (or a path), optionally with disturbances S1..S4."""
+    """Load `configs/scenarios/<name>.toml` (or a path; e.g. "paper", "resco/cologne8"),
+    optionally with a disturbance set S0..S4."""
     p = Path(name_or_path)
     if p.suffix != ".toml":
         p = SCENARIO_DIR / f"{name_or_path}.toml"
     if not p.is_file():
-        known = sorted(q.stem for q in SCENARIO_DIR.glob("*.toml") if q.stem != "disturbances")
+        known = sorted(
+            str(q.relative_to(SCENARIO_DIR).with_suffix(""))
+            for q in SCENARIO_DIR.rglob("*.toml")
+            if q.stem != "disturbances"
+        )
         raise ScenarioError(f"scenario {name_or_path!r} not found at {p}; known: {known}")
     with open(p, "rb") as f:
         try:

@@ -12,6 +12,7 @@ Shapes: P actions (greens), N observed lanes, K outbound lanes of one light.
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -108,10 +109,11 @@ def yellow_table(
     return tuple(tuple(r) for r in table), tuple(states)
 
 
-def net_plan(light: NetLight, begin: float) -> LightPlan:
-    """A light's plan from its own program: RESCO's greens and yellows; the observed lanes are the
-    controlled links' incoming lanes, and action p's movements are the links it shows green."""
-    greens = resco_greens(light.phases, begin)
+def net_plan(light: NetLight, begin: float, greens: Sequence[str] | None = None) -> LightPlan:
+    """A light's plan from its own program: RESCO's greens (or the `greens` given) and yellows; the
+    observed lanes are the controlled links' incoming lanes, and action p's movements are the
+    links it shows green."""
+    greens = resco_greens(light.phases, begin) if greens is None else list(greens)
     if not greens:
         raise SignalError(f"light {light.tls_id!r}: its program shows no green phase")
     yellows, yellow_states = yellow_table(greens)

@@ -1,6 +1,7 @@
 """Typed messages of the bridge: per-tick batches (numpy, fixed shapes) and per-run summaries.
 
-Shapes: B simulations (batch rows), D = 2 directions in the order (NS, EW).
+Shapes: B simulations (batch rows), D = 2 directions in the order (NS, EW); on a network, L
+controlled lights, N observed lanes and K outbound lanes per light (padded to the largest light).
 """
 
 from __future__ import annotations
@@ -53,6 +54,64 @@ class TickBatch(NamedTuple):
     pending: np.ndarray  # (B,) int32, insertion backlog
 
 
+class NetTickBatch(NamedTuple):
+    """Measurements of B simulations of a network at one tick (per light and lane, padded with
+    zeros past each light's lanes; the plans in `SumoPool.plans` say which entries are real).
+    `done` and `valid` as in TickBatch.
+
+    Per lane n of light l (RESCO.md 4: the vehicles on the lane whose next traffic light is at
+    most the run's `detection_m` ahead): `count` detected, `halting` of them slower than 0.1 m/s,
+    `queue` those with a RESCO wait, `approach` the others, `wait` their RESCO waits summed,
+    `speed` their speeds summed, `bus` and `heavy` (bus, coach, truck, trailer) by vehicle class.
+    `idle` and `co2` are SUMO's own sums over the whole lane (lane.getWaitingTime,
+    lane.getCO2Emission), the paper's cost measures. `out_queue`: the RESCO queue of each
+    outbound lane as its owner light measures it.
+    """
+
+    time: np.ndarray  # (B,) float64, s
+    done: np.ndarray  # (B,) bool
+    valid: np.ndarray  # (B,) bool
+    tick: np.ndarray  # (B,) int32, 1-based decision index (1: the observation at begin)
+    weather: np.ndarray  # (B,) bool, weather disturbance active
+    pending: np.ndarray  # (B,) int32, insertion backlog
+    phase: np.ndarray  # (B, L) int32, current green (action index); -1: no green shown
+    count: np.ndarray  # (B, L, N) int32
+    halting: np.ndarray  # (B, L, N) int32
+    queue: np.ndarray  # (B, L, N) int32
+    approach: np.ndarray  # (B, L, N) int32
+    bus: np.ndarray  # (B, L, N) int32
+    heavy: np.ndarray  # (B, L, N) int32
+    wait: np.ndarray  # (B, L, N) float64, s
+    speed: np.ndarray  # (B, L, N) float64, m/s
+    co2: np.ndarray  # (B, L, N) float64, mg/s
+    idle: np.ndarray  # (B, L, N) float64, s
+    out_queue: np.ndarray  # (B, L, K) int32
+
+
+NET_RECORD_FIELDS = NetTickBatch._fields[3:]  # what a worker sends per tick (not done/valid)
+_NET_LANE_INT = ("count", "halting", "queue", "approach", "bus", "heavy")
+_NET_LANE_FLOAT = ("wait", "speed", "co2", "idle")
+
+
+def net_record_dtype(lights: int, lanes: int, out_lanes: int) -> np.dtype:
+    """The packed numpy record of one network tick (a run's records decode in one frombuffer)."""
+    ln, lk = (lights, lanes), (lights, out_lanes)
+    formats = {
+        "time": "<f8", "tick": "<i4", "weather": "?", "pending": "<i4", "phase": ("<i4", lights),
+        **{f: ("<i4", ln) for f in _NET_LANE_INT}, **{f: ("<f8", ln) for f in _NET_LANE_FLOAT},
+        "out_queue": ("<i4", lk),
+    }  # fmt: skip
+    names = ["time", *NET_RECORD_FIELDS]
+    return np.dtype({"names": names, "formats": [formats[f] for f in names]}, align=False)
+
+
+def empty_net_batch(b: int, lights: int, lanes: int, out_lanes: int) -> NetTickBatch:
+    rec = np.zeros(b, net_record_dtype(lights, lanes, out_lanes))
+    fields = {f: np.ascontiguousarray(rec[f]) for f in rec.dtype.names}
+    fields["phase"][:] = -1
+    return NetTickBatch(done=np.zeros(b, bool), valid=np.zeros(b, bool), **fields)
+
+
 def empty_batch(b: int) -> TickBatch:
     d = NUM_DIRECTIONS
     return TickBatch(
@@ -91,6 +150,10 @@ def write_record(batch: TickBatch, row: int, flat: tuple) -> None:
 class RunSummary:
     """End of one run: the trip-level truth from SUMO itself (SPEC 4, last paragraph).
 
+    A network run's truth adds RESCO's metrics (sumo_bridge.delay.resco_metrics: delay_mean,
+    trip_time_mean, waiting_time_mean, throughput, departed, undeparted, resco_undeparted) and
+    switches, cum_idle, cum_co2 summed over its lights (`lights` has them per light).
+
     truth keys: arrived (throughput), loaded, inserted, running_at_end, waiting_at_end (insertion
     backlog left), teleports (total, including collision teleports), teleports_{jam,yield,
     wrong_lane}, collisions, tripinfo_{waiting_time,time_loss,depart_delay}_{sum,mean}
@@ -108,6 +171,9 @@ class RunSummary:
     # accident_{victim,lane,position,stop_time,end,end_time} when the S4 accident happened
     events: dict[str, Any] = field(default_factory=dict)
     retried: bool = False  # a first attempt failed and this is the replayed retry
+    # a network run: per controlled light (tls id), switches, cum_idle (s) and cum_co2 (mg/s),
+    # the idle and CO2 summed over its lanes and the decision ticks
+    lights: dict[str, dict[str, float]] = field(default_factory=dict)
 
     failed = False
 
@@ -137,7 +203,8 @@ class BridgeError(RuntimeError):
 
 @dataclass(frozen=True)
 class RunConfig:
-    """Everything a worker needs for one run; small and picklable (no JAX, no numpy arrays)."""
+    """Everything a worker needs for one run; small and picklable (no JAX; numpy arrays only in
+    the network plans)."""
 
     scenario: str  # label for messages and records, e.g. "paper/S4"
     seed: int
@@ -167,3 +234,11 @@ class RunConfig:
     # its own, removed when it closes, so a killed worker's outputs do not outlive the pool
     out_root: str | None = None
     fault: tuple[str, int] | None = None  # test hook: ("raise" | "hang" | "exit", at_tick)
+    # A network run (sumo_bridge.netsim) when `plans` is not empty: the controlled lights' plans
+    # (sumo_bridge.signals.LightPlan, in light order), the yellow time, the detection distance
+    # of the RESCO measures and the light policy ("program": the net's own programs run).
+    plans: tuple[Any, ...] = ()
+    yellow_s: int = 3
+    detection_m: float = 200.0
+    light_policy: str = "every_tick"
+    keep_outputs: bool = False  # tests: leave the run's SUMO outputs in out_root

@@ -1,11 +1,13 @@
 """The pipe protocol between the pool and its workers: small typed binary frames.
 
 A frame is a 5-byte header (kind, payload length) and a payload. The two messages of every
-decision tick have fixed binary layouts (a phase code; a TickRecord), everything else (start,
-replay, summaries, errors) is pickled. One syscall per frame on the hot path keeps the lockstep
-round trip short. Reads loop until the frame is complete; EOF (the peer died) raises EOFError.
-Raw file descriptors rather than multiprocessing's Connection: Connection.recv pickles every
-message and reads its length and its body in two syscalls, and the ticks were measured faster so.
+decision tick have fixed binary layouts (a phase code, or a network's int32 green per light; a
+TickRecord, or a network's packed record: sumo_bridge.types.net_record_dtype), everything else
+(start, replay, summaries, errors) is pickled. One syscall per frame on the hot path keeps the
+lockstep round trip short. Reads loop until the frame is complete; EOF (the peer died) raises
+EOFError. Raw file descriptors rather than multiprocessing's Connection: Connection.recv pickles
+every message and reads its length and its body in two syscalls, and the ticks were measured
+faster so.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import numpy as np
 from sumo_bridge.types import TickRecord
 
 HEADER = struct.Struct("<BI")
-PICKLED, TICK, RECORD = 1, 2, 3
+PICKLED, TICK, RECORD, ACTIONS = 1, 2, 3, 4
 _PHASE = struct.Struct("<i")
 # time, tick, count(2), heavy(2), bus(2), idle(2), co2(2), phase_shown, weather, pending
 _RECORD = struct.Struct("<di6i4di?i")
@@ -44,7 +46,10 @@ _left: dict[int, bytes] = {}  # fd -> bytes read beyond the last frame
 _TICK_FRAMES: dict[int, bytes] = {}  # phase code -> its whole frame
 
 
-def pack_record(rec: TickRecord) -> bytes:
+def pack_record(rec: TickRecord | bytes) -> bytes:
+    """A record's bytes (a network record comes packed already)."""
+    if isinstance(rec, bytes):
+        return rec
     return _RECORD.pack(
         rec.time, rec.tick, *rec.count, *rec.heavy, *rec.bus, *rec.idle, *rec.co2,
         rec.phase_shown, rec.weather, rec.pending,
@@ -57,9 +62,9 @@ def unpack_record(data: bytes) -> tuple:
     return _RECORD.unpack(data)
 
 
-def unpack_records(records: list[bytes]) -> np.ndarray:
-    """Packed records (pack_record) as one (T,) RECORD_DTYPE array."""
-    return np.frombuffer(b"".join(records), dtype=RECORD_DTYPE)
+def unpack_records(records: list[bytes], dtype: np.dtype = RECORD_DTYPE) -> np.ndarray:
+    """Packed records (pack_record) as one (T,) array of their dtype."""
+    return np.frombuffer(b"".join(records), dtype=dtype)
 
 
 def _write(fd: int, data: bytes) -> None:
@@ -119,21 +124,28 @@ def send_obj(fd: int, obj: Any) -> None:
     send_frame(fd, PICKLED, pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))
 
 
-def send_tick(fd: int, phase: int) -> None:
+def send_tick(fd: int, phase: int | bytes) -> None:
+    """A tick: a phase code, or a network's greens (int32 per light, as bytes)."""
+    if isinstance(phase, bytes):
+        _write(fd, _frame(ACTIONS, phase))
+        return
     frame = _TICK_FRAMES.get(phase)
     if frame is None:
         frame = _TICK_FRAMES[phase] = _frame(TICK, _PHASE.pack(phase))
     _write(fd, frame)
 
 
-def send_record(fd: int, rec: TickRecord) -> None:
+def send_record(fd: int, rec: TickRecord | bytes) -> None:
     send_frame(fd, RECORD, pack_record(rec))
 
 
 def decode(kind: int, payload: bytes) -> tuple:
-    """A frame as a message tuple: ("tick", phase), ("rec", packed record) or the pickled tuple."""
+    """A frame as a message tuple: ("tick", phase or greens bytes), ("rec", packed record) or the
+    pickled tuple."""
     if kind == TICK:
         return ("tick", _PHASE.unpack(payload)[0])
+    if kind == ACTIONS:
+        return ("tick", bytes(payload))
     if kind == RECORD:
         return ("rec", payload)
     if kind == PICKLED:
