@@ -19,6 +19,12 @@ TICK_FIELDS = ("time", "count", "heavy", "bus", "idle", "co2", "phase_shown", "w
 _PER_DIRECTION = ("count", "heavy", "bus", "idle", "co2", "observed")
 
 
+def measurement_of(batch: TickBatch) -> Measurement:
+    """The pool's (B,)-leading numpy batch as a `Measurement` (numpy leaves: a jitted call takes
+    them as they are, no eager conversion per leaf and tick)."""
+    return Measurement(*(getattr(batch, field) for field in Measurement._fields))
+
+
 class JunctionWiring:
     """One light with two actions; the controller decides each simulation once per tick."""
 
@@ -43,17 +49,7 @@ class JunctionWiring:
         return new_state, action, trace, obs.count
 
     def measure(self, sub: TickBatch) -> Measurement:
-        """The rows' numpy batch as a (G,)-leading `Measurement` (numpy leaves: a jitted call
-        takes them as they are, no eager conversion per leaf and tick)."""
-        return Measurement(
-            time=sub.time,
-            count=sub.count,
-            heavy=sub.heavy,
-            bus=sub.bus,
-            co2=sub.co2,
-            idle=sub.idle,
-            weather=sub.weather,
-        )
+        return measurement_of(sub)
 
     def no_commands(self, rows: int) -> np.ndarray:
         return np.full(rows, -1, dtype=np.int32)

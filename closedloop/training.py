@@ -37,7 +37,8 @@ from aifjax.traffic.types import Measurement
 from closedloop.curves import write_curve_csv, write_curve_png
 from closedloop.driver import run_chunk, sensor_for
 from closedloop.files import atomic_write
-from sumo_bridge import SumoPool, TickBatch, action_phases, load_scenario
+from closedloop.junction import measurement_of
+from sumo_bridge import SumoPool, action_phases, load_scenario
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -68,11 +69,6 @@ def _observe_batch(sensor: SensorConfig, seed_keys: jax.Array, ticks: jax.Array,
     (the sensor half of `tick_keys`), so training sees the sweep's noise for the same seed."""
     keys = jax.vmap(lambda root, t: tick_keys(root, t)[0])(seed_keys, ticks)
     return jax.vmap(functools.partial(observe, cfg=sensor))(keys, meas)
-
-
-def _measurement(batch: TickBatch) -> Measurement:
-    """The pool's (W,)-leading numpy batch as a `Measurement` (numpy leaves go to jit as is)."""
-    return Measurement(*(getattr(batch, field) for field in Measurement._fields))
 
 
 class TickOut(NamedTuple):
@@ -285,7 +281,7 @@ def _run_chunk(
         active = batch.valid.copy()
         learner, out = _train_step(
             cfg, sensor, jax.random.fold_in(chunk_key, tick), learner, seed_keys,
-            jnp.asarray(batch.tick), _measurement(batch), jnp.asarray(active), eps,
+            jnp.asarray(batch.tick), measurement_of(batch), jnp.asarray(active), eps,
         )  # fmt: skip
         stored = np.asarray(out.stored)
         reward_sum += np.where(stored, np.asarray(out.reward), 0.0)
