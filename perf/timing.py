@@ -73,9 +73,9 @@ def pin_cpus(spec: str) -> set[int]:
     """Set this process's CPU affinity ('one': the first allowed core, 'all', or ids "0,1")
     before JAX starts its threads; returns the cores used.
 
-    JAX's CPU runtime hands each call between threads, and a hand-off across cores (a wake-up on
-    another vCPU) costs tens of microseconds in a VM, more than a small decision itself; on one
-    core every implementation (numpy, pymdp, aifjax) runs with the same cheap hand-offs.
+    JAX's CPU runtime hands each call between threads, and in a VM a hand-off across cores (a
+    wake-up on another vCPU) can cost more than a small decision itself; on one core every
+    implementation (numpy, pymdp, aifjax) runs with the same cheap hand-offs.
     """
     allowed = sorted(os.sched_getaffinity(0))
     if spec == "all":

@@ -10,7 +10,7 @@ from scipy.stats import multivariate_normal
 
 import aifjax as ax
 
-# Sizes include 1 and an odd prime, per the issue.
+# Sizes include 1 (the degenerate case) and an odd prime (no accidental symmetry).
 SIZES = (1, 2, 5)
 
 

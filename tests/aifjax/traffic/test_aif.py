@@ -192,7 +192,8 @@ def test_information_gain__bounds_bracket_monte_carlo(model):
 
 
 def test_step__vmap_equals_loop(model):
-    # (jit equals no-jit is checked for aif_reference; eager aif costs ~10 s of op dispatch)
+    # (jit equals no-jit: for aif_reference, and for the core pieces aif is built from; eager
+    # aif is slow, op by op)
     controller = get_controller("aif", horizon=4, depth=2)
     rng = np.random.default_rng(5)
     obs = Observation(
