@@ -1,7 +1,10 @@
 """Bridge overhead: bare SUMO stepping vs the supervised pool with full per-tick measurement.
 
-    python -m benchmarks.bridge_overhead [--seeds 8] [--workers 2] [--repeats 3] [--json PATH]
-        [--floor] [--bare-workers B]
+    python -m benchmarks.bridge_overhead [--scenario paper] [--seeds 8] [--workers 2]
+        [--repeats 3] [--json PATH] [--floor] [--bare-workers B]
+
+`--scenario resco/ingolstadt21` (any network scenario): the bridge runs the full RESCO
+measurement (sumo_bridge.netmeasure) with the lights on the net's own programs, to the map's end.
 
 The method is perf.bridge's: bare SUMO with the bridge's outputs, the bridge (`run_batch`, the
 light left to SUMO's program, the same traffic), bare SUMO with no outputs, alternated; the
@@ -24,7 +27,7 @@ from sumo_bridge import load_scenario
 
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenario", default="paper")
+    ap.add_argument("--scenario", default="paper", help="e.g. paper, resco/cologne8")
     ap.add_argument("--seeds", type=int, default=8, help="number of seeds N (1..N)")
     ap.add_argument("--workers", type=int, default=2, help="worker processes W")
     ap.add_argument("--repeats", type=int, default=3)
@@ -71,7 +74,8 @@ def main(argv: list[str] | None = None) -> dict:
         raise SystemExit(str(e)) from e
     ticks = out["ticks"]
     print(
-        f"bridge_overhead: scenario {out['scenario']}, N = {args.seeds} seeds, W = {args.workers} "
+        f"bridge_overhead: scenario {out['scenario']} ({out['lights']} lights), N = {args.seeds} "
+        f"seeds, W = {args.workers} "
         f"workers (bare: {out['bare_workers']}), {args.measure_mode} measurement, fastest of "
         f"{args.repeats} repeats, "
         f"SUMO {out['sumo_version']}, {out['machine']}, load {out['load_average_1min']:.2f}"
@@ -86,8 +90,8 @@ def main(argv: list[str] | None = None) -> dict:
     )
     if args.floor:
         print(
-            f"relay floor (bare SUMO + a pipe round trip per tick, {ticks} round trips, trivial "
-            f"parent): {out['relay_s']:.3f} s"
+            f"relay floor (bare SUMO + a pipe round trip per tick, {out['round_trips']} round "
+            f"trips, trivial parent): {out['relay_s']:.3f} s"
         )
         print(f"floor: {out['floor_ratio']:.3f}")
         print(

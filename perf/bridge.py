@@ -4,8 +4,10 @@ Both halves run the scenario's seeds in the same W spawned worker processes. Bar
 (sumo_bridge.floors.bare_runs): each run steps to the end with the static program, no
 measurement, the same SUMO outputs as the bridge (tripinfo with the emissions device,
 statistics), each seed handed to whichever worker is free. Bridge: `run_batch` with the full
-per-tick measurement (SPEC 4) and the trip-level summary, and a controller that always answers -1
-(leave SUMO's program running), so the traffic is the same in both (checked: equal end times). A
+per-tick measurement (SPEC 4; a network's RESCO measures, sumo_bridge.netmeasure) and the
+trip-level summary, and a controller that always answers -1 with the lights left to SUMO's
+programs (a network: light policy "program"), so the traffic is the same in both (checked: equal
+end times; a network's runs end at its `end`). A
 third half, bare SUMO with no outputs at all ("plain"), shows what the trip-level truth costs.
 The halves alternate `repeats` times; the figure is the ratio of the fastest repeats
 (interference from other processes only adds time); medians and CPU times (parent + workers, from
@@ -30,22 +32,23 @@ from typing import Any
 
 import numpy as np
 
-from sumo_bridge import Scenario, SumoPool, TickBatch, run_batch, sumo_version
+from sumo_bridge import NetTickBatch, Scenario, SumoPool, TickBatch, run_batch, sumo_version
 from sumo_bridge.floors import bare_runs, echo_runs, relay_runs
 
-_LEAVE: dict[int, np.ndarray] = {}
+_LEAVE: dict[tuple[int, ...], np.ndarray] = {}
 
 
 class Mismatch(RuntimeError):
     """Two halves did not run the same traffic: their timings would compare different work."""
 
 
-def leave_light(batch: TickBatch) -> np.ndarray:
-    """The controller: always -1 (SUMO's own program runs); one constant array per batch size."""
-    b = batch.done.shape[0]
-    if b not in _LEAVE:
-        _LEAVE[b] = np.full(b, -1, dtype=np.int32)
-    return _LEAVE[b]
+def leave_light(batch: TickBatch | NetTickBatch) -> np.ndarray:
+    """The controller: always -1 (SUMO's own program runs); one constant array per shape, (B,)
+    or a network's (B, L)."""
+    shape = batch.phase.shape if isinstance(batch, NetTickBatch) else batch.done.shape
+    if shape not in _LEAVE:
+        _LEAVE[shape] = np.full(shape, -1, dtype=np.int32)
+    return _LEAVE[shape]
 
 
 def cpu_s(pids: list[int | None]) -> float:
@@ -116,13 +119,14 @@ def overhead(
             bare_pool = stack.enter_context(make_pool(bare_workers))
             bare_runs(bare_pool, seeds[:bare_workers])
         bare_runs(pool, seeds[:workers])  # warm-up: workers imported libsumo, files cached
+        light = pool.program_light  # the lights left to SUMO's programs
         for _ in range(repeats):
             bare = timed("bare", bare_pool, lambda: bare_runs(bare_pool, seeds))
             results = timed(
                 "bridge",
                 pool,
                 lambda: run_batch(
-                    scenario, seeds, leave_light, pool=pool, initial_phase=None, min_ready=min_ready
+                    scenario, seeds, leave_light, pool=pool, min_ready=min_ready, **light
                 ),
             )
             timed("plain", bare_pool, lambda: bare_runs(bare_pool, seeds, trip_outputs=False))
@@ -136,8 +140,10 @@ def overhead(
     if ends_bare != ends_bridge:
         raise Mismatch(f"traffic differs: bare end times {ends_bare} vs bridge {ends_bridge}")
     ticks = sum(r.summary.n_ticks for r in results)
+    # a network run's first record is the observation at begin, before any step
+    first = len(results) if scenario.is_network else 0
     if floor:
-        if trips != ticks:
+        if trips != ticks - first:
             raise Mismatch(f"relay floor: {trips} round trips for the bridge's {ticks} ticks")
         if echoed != [r.summary for r in results]:
             raise Mismatch("echo floor: the runs' summaries differ from the bridge's")
@@ -148,6 +154,7 @@ def overhead(
     best_cpu = {k: min(v) for k, v in cpu.items()}
     floors = (
         {
+            "round_trips": trips,
             "relay_s": best["relay"],
             "floor_ratio": best["relay"] / best["bare"],
             "echo_s": best["echo"],
@@ -175,6 +182,7 @@ def overhead(
         "bare_workers": bare_workers,
         "scenario": scenario.label,
         "ticks": ticks,
+        "lights": 1 if scenario.signals is None else len(pool.plans or ()),
         "sumo_version": sumo_version(),
         "machine": f"{platform.machine()} {os.cpu_count()} cpus, {platform.platform()}",
         "load_average_1min": os.getloadavg()[0],

@@ -88,10 +88,11 @@ def run_batch(
 ) -> list[RunResult]:
     """Run every seed to the end in `pool.workers` rows; a row whose run ends starts the next seed.
 
-    `policy(batch) -> (W,) phase codes` (SUMO phase index, -1 = leave the light) is called once per
-    batch; only the valid rows' entries are used. `min_ready` as in `SumoPool.tick` (None:
-    lockstep). `light`: `initial_phase` / `initial_duration` as in `start`; `faults` (test hook)
-    applies to the first W seeds. Results come in the order of `seeds`.
+    `policy(batch) -> (W,) phase codes` (SUMO phase index, -1 = leave the light; a network:
+    (W, L) greens, -1 = keep) is called once per batch; only the valid rows' entries are used.
+    `min_ready` as in `SumoPool.tick` (None: lockstep). `light`: `initial_phase` /
+    `initial_duration` (a network: `detection_m` / `light_policy`) as in `start`; `faults` (test
+    hook) applies to the first W seeds. Results come in the order of `seeds`.
     """
     own = pool is None
     pool = pool or SumoPool(scenario, workers=workers, timeout_s=timeout_s)

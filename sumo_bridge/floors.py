@@ -1,7 +1,8 @@
 """Benchmark floors: what a pool's workers cost with less and less of the bridge around them.
 
 Each seed's run is handed to whichever of the pool's workers is free, with a trivial parent loop
-and no supervision (a failure raises `BridgeError`); no run of the pool may be live.
+and no supervision (a failure raises `BridgeError`); no run of the pool may be live. The lights
+run their own programs (`SumoPool.program_config`; a network's bare runs stop at its `end`).
 - `bare_runs`: SUMO stepped to the end with its static program, no measurement (the baseline).
 - `relay_runs`: the same, plus the bridge's pipe round trip at every decision tick.
 - `echo_runs`: the bridge's own worker path (full measurement, records, trip-level summary) with
@@ -47,7 +48,7 @@ def echo_runs(pool: SumoPool, seeds: Sequence[int]) -> Answered:
     (list[RunSummary])."""
 
     def message(seed: int) -> tuple:
-        return ("start", pool.run_config(seed, initial_phase=None))
+        return ("start", pool.program_config(seed))
 
     return _free_runs(pool, "echo", seeds, message, wire.RECORD, "done")
 
@@ -56,7 +57,7 @@ def _bare(pool: SumoPool, seeds: Sequence[int], trip_outputs: bool | None, relay
     outputs = pool.trip_outputs if trip_outputs is None else trip_outputs
 
     def message(seed: int) -> tuple:
-        cfg = pool.run_config(seed, measure=False, initial_phase=None, trip_outputs=outputs)
+        cfg = pool.program_config(seed, measure=False, trip_outputs=outputs)
         return ("bare", cfg, relay)
 
     return _free_runs(pool, "bare", seeds, message, wire.TICK, "bare")

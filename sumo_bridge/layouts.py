@@ -16,7 +16,7 @@ from sumo_bridge.types import (
     NetTickBatch,
     TickBatch,
     empty_batch,
-    empty_net_batch,
+    net_batch_views,
     net_record_dtype,
     write_record,
 )
@@ -59,7 +59,8 @@ class JunctionLayout:
 
 
 class NetLayout:
-    """A network: (B, L) greens (action indices), -1 = keep; records of `net_record_dtype`."""
+    """A network: (B, L) greens (action indices), -1 = keep; records of `net_record_dtype`,
+    kept in a (B,) record array that the batch's fields view, so a row's record is one copy."""
 
     fields = NetTickBatch._fields
 
@@ -70,15 +71,16 @@ class NetLayout:
         out_lanes = max(max(len(p.out_lanes) for p in plans), 1)
         self.shape = (lights, lanes, out_lanes)
         self.dtype = net_record_dtype(*self.shape)
-        self._names = self.dtype.names
+        self._rows = np.zeros((0, self.dtype.itemsize), np.uint8)
 
     def empty(self, b: int) -> NetTickBatch:
-        return empty_net_batch(b, *self.shape)
+        records = np.zeros(b, self.dtype)
+        records["phase"] = -1
+        self._rows = records.view(np.uint8).reshape(b, self.dtype.itemsize)
+        return net_batch_views(records, np.zeros(b, bool), np.zeros(b, bool))
 
     def write(self, batch: NetTickBatch, row: int, payload: bytes) -> None:
-        rec = np.frombuffer(payload, self.dtype)[0]
-        for f in self._names:
-            getattr(batch, f)[row] = rec[f]
+        self._rows[row] = np.frombuffer(payload, np.uint8)  # the batch's fields view these bytes
 
     def codes(self, actions: np.ndarray, b: int, ready: Sequence[int]) -> list:
         lights = self.shape[0]
@@ -88,16 +90,19 @@ class NetLayout:
                 f"got {actions.dtype} {actions.shape}"
             )
         codes: list = [None] * b
-        for i in ready:  # validate every row before any worker moves
-            row = actions[i]
-            bad = np.flatnonzero((row < LEAVE_LIGHT) | (row >= self.greens))
-            if bad.size:
-                k = int(bad[0])
-                raise ValueError(
-                    f"actions[{i}, {k}]: expected -1 or a green below {self.greens[k]}, "
-                    f"got {row[k]}"
-                )
-            codes[i] = row.astype("<i4").tobytes()
+        if not ready:
+            return codes
+        sub = actions[ready]
+        bad = (sub < LEAVE_LIGHT) | (sub >= self.greens)
+        if bad.any():  # validate every row before any worker moves
+            r, k = np.argwhere(bad)[0]
+            raise ValueError(
+                f"actions[{ready[r]}, {k}]: expected -1 or a green below {self.greens[k]}, "
+                f"got {sub[r, k]}"
+            )
+        wire_rows = sub.astype("<i4")
+        for r, i in enumerate(ready):
+            codes[i] = wire_rows[r].tobytes()
         return codes
 
     def decode(
@@ -105,11 +110,12 @@ class NetLayout:
     ) -> dict[str, np.ndarray]:
         rec = wire.unpack_records(records, self.dtype)
         n = rec.shape[0]
-        out = {f: np.array(rec[f], dtype=getattr(batch, f).dtype) for f in self._names}
+        views = net_batch_views(rec, np.ones(n, bool), np.zeros(n, bool))
+        out = {f: np.array(getattr(views, f), dtype=getattr(batch, f).dtype) for f in self.fields}
         codes = np.full((n, self.shape[0]), LEAVE_LIGHT, np.int32)
-        done = [c for c in sent[:n] if isinstance(c, bytes)]
-        if done:
-            codes[: len(done)] = np.frombuffer(b"".join(done), "<i4").reshape(len(done), -1)
+        m = min(n, len(sent))
+        if m:
+            codes[:m] = np.frombuffer(b"".join(sent[:m]), "<i4").reshape(m, -1)
         return _trace(out, n, self.fields, codes)
 
 

@@ -10,16 +10,19 @@ lane no controlled light observes is measured by a light-less observer with the 
 
 A vehicle is read once per tick however many lights observe its lane. The lane-level reads are
 one subscription result per tick (lane.subscribe: vehicle ids, waiting time, CO2), the
-per-vehicle reads calls for the candidates only: measured on ingolstadt21 against per-lane calls
-and against vehicle and context subscriptions (README: the bridge benchmarks).
+per-vehicle reads calls for the candidates only: of the ways measured on ingolstadt21 and
+cologne8 (per-lane and per-vehicle calls; vehicle subscriptions; context subscriptions around
+each junction), the cheapest per tick, with per-lane calls within noise.
 """
 
 from __future__ import annotations
 
+import struct
+
 import numpy as np
 
 from sumo_bridge._libsumo import libsumo
-from sumo_bridge.types import _NET_LANE_FLOAT, _NET_LANE_INT, RunConfig, net_record_dtype
+from sumo_bridge.types import NET_HEAD, NET_LANE_FLOAT, NET_LANE_INT, RunConfig, net_record_dtype
 
 HALTING_SPEED = 0.1  # m/s, SUMO's halting threshold
 BUS_CLASSES = frozenset({"bus"})
@@ -28,6 +31,12 @@ _C = libsumo.constants
 _IDS, _WAIT, _CO2 = _C.LAST_STEP_VEHICLE_ID_LIST, _C.VAR_WAITING_TIME, _C.VAR_CO2EMISSION
 _LANE_VARS = (_IDS, _WAIT, _CO2)
 _MISSING = object()
+# the extension's own functions: libsumo's Python wrappers only forward to them (a frame per call)
+_RAW = getattr(getattr(libsumo, "libsumo", None), "_libsumo", None)
+_VEHICLE_READS = tuple(
+    getattr(_RAW, f"vehicle_{name}", getattr(libsumo.vehicle, name))
+    for name in ("getLanePosition", "getNextTLS", "getSpeed", "getWaitingTime")
+)
 
 
 class WaitBook:
@@ -95,16 +104,20 @@ class NetMeasure:
         self.flat_out = np.array([l * K + k for l, row in enumerate(self.out_from)
                                   for k in range(len(row))], np.int64)  # fmt: skip
         self.kind: dict[str, int] = {}  # vehicle id -> 0 other, 1 heavy, 2 bus
+        # vehicles removed since the last step (an accident's victim): the subscription results
+        # are the step's, so they still list them until the next step
+        self.gone: set[str] = set()
         self.length: dict[str, float] = {}
         self.pending_sum = 0
         self.pending_max = 0
         self.cum_idle = np.zeros(L)
         self.cum_co2 = np.zeros(L)
         self._light_of_cell = np.repeat(np.arange(L), [len(ls) for ls in self.lanes])
-        self._rec = np.zeros(1, self.dtype)
-        self._ints = np.zeros((L * N, len(_NET_LANE_INT)), np.int32)
-        self._floats = np.zeros((L * N, len(_NET_LANE_FLOAT)), np.float64)
-        self._out = np.zeros(L * K, np.int32)
+        # the record's lane blocks, (fields, L * N): padding cells stay zero
+        self._ints = np.zeros((len(NET_LANE_INT), L * N), "<i4")
+        self._floats = np.zeros((len(NET_LANE_FLOAT), L * N), "<f8")
+        self._out = np.zeros(L * K, "<i4")
+        self._phase = struct.Struct(f"<{L}i")
 
     def bind(self) -> None:
         """After libsumo.start: lane lengths, and the lanes' subscriptions."""
@@ -113,24 +126,26 @@ class NetMeasure:
             self.length[ln] = lane.getLength(ln)
             lane.subscribe(ln, _LANE_VARS)
 
-    def _observe(self, book: WaitBook, lanes, lane_ids, seen, rows) -> None:
+    def _observe(self, book: WaitBook, lanes, res, gone, seen, rows) -> None:
         """One observer's lanes: a row (count, halting, queue, approach, bus, heavy, wait,
-        speed) per lane appended to `rows`; its wait book updated."""
+        speed, co2, idle) per lane appended to `rows`; its wait book updated. `res`: the lanes'
+        subscription results, `gone`: vehicles to skip."""
         veh, D, kind = libsumo.vehicle, self.D, self.kind
-        get_pos, next_tls = veh.getLanePosition, veh.getNextTLS
+        get_pos, next_tls, get_speed, get_wait = _VEHICLE_READS
         detected: set[str] = set()
         wait_of = book.wait
         for ln in lanes:
             c = h = q = a = b = hv = 0
             w = s = 0.0
-            ids = lane_ids[ln]
+            r = res[ln]
+            ids = r[_IDS]
             if ids:
                 length = self.length[ln]
                 for v in ids:
                     x = seen.get(v, _MISSING)
                     if x is _MISSING:
                         x = None
-                        if length - get_pos(v) <= D:
+                        if v not in gone and length - get_pos(v) <= D:
                             nt = next_tls(v)
                             if nt and nt[0][2] <= D:
                                 k = kind.get(v)
@@ -139,7 +154,7 @@ class NetMeasure:
                                     k = kind[v] = (
                                         2 if vc in BUS_CLASSES else int(vc in HEAVY_CLASSES)
                                     )
-                                x = (veh.getSpeed(v), veh.getWaitingTime(v), k)
+                                x = (get_speed(v), get_wait(v), k)
                         seen[v] = x
                     if x is None:
                         continue
@@ -159,46 +174,36 @@ class NetMeasure:
                         hv += 1
                         if k == 2:
                             b += 1
-            rows.append((c, h, q, a, b, hv, w, s))
+            rows.append((c, h, q, a, b, hv, w, s, r[_CO2], r[_WAIT]))
         book.end(detected)
 
     def __call__(self, t: float, tick: int, weather: bool, phase: list[int]) -> bytes:
         res = libsumo.lane.getAllSubscriptionResults()
-        lane_ids = {ln: r[_IDS] for ln, r in res.items()}
+        gone = set(self.gone)
+        self.gone.clear()  # shared with the accident that fills it
         seen: dict[str, tuple | None] = {}
         rows: list[tuple] = []
         for book, lanes in zip(self.books, self.lanes, strict=True):
-            self._observe(book, lanes, lane_ids, seen, rows)
+            self._observe(book, lanes, res, gone, seen, rows)
         direct: list[tuple] = []
         if self.direct_lanes:
-            self._observe(self.direct, self.direct_lanes, lane_ids, seen, direct)
-        cells = np.array(rows, np.float64)  # (cells, 8)
-        ints, floats = self._ints, self._floats
-        ints[self.flat] = cells[:, :6]
-        floats[self.flat, 0:2] = cells[:, 6:8]
-        lane_cost = np.array([(res[ln][_WAIT], res[ln][_CO2]) for ls in self.lanes for ln in ls])
-        floats[self.flat, 2] = lane_cost[:, 1]  # co2
-        floats[self.flat, 3] = lane_cost[:, 0]  # idle
-        self.cum_idle += np.bincount(self._light_of_cell, lane_cost[:, 0], len(self.lanes))
-        self.cum_co2 += np.bincount(self._light_of_cell, lane_cost[:, 1], len(self.lanes))
+            self._observe(self.direct, self.direct_lanes, res, gone, seen, direct)
+        cells = np.array(rows, np.float64).T  # (10, cells): the _observe rows
+        ints, floats, flat = self._ints, self._floats, self.flat
+        ints[:, flat] = cells[:6]
+        floats[:, flat] = cells[6:]  # wait, speed, co2, idle
+        self.cum_co2 += np.bincount(self._light_of_cell, cells[8], len(self.lanes))
+        self.cum_idle += np.bincount(self._light_of_cell, cells[9], len(self.lanes))
         out = self._out
         if len(self.flat_out):
             N = self.shape[1]
             out[self.flat_out] = [
-                direct[n][2] if own < 0 else ints[own * N + n, 2]
+                direct[n][2] if own < 0 else ints[2, own * N + n]
                 for row in self.out_from
                 for own, n in row
             ]
         pending = len(libsumo.simulation.getPendingVehicles())
         self.pending_sum += pending
         self.pending_max = max(self.pending_max, pending)
-        L, N, K = self.shape
-        rec = self._rec
-        rec["time"], rec["tick"], rec["weather"], rec["pending"] = t, tick, weather, pending
-        rec["phase"][0] = phase
-        for i, f in enumerate(_NET_LANE_INT):
-            rec[f][0] = ints[:, i].reshape(L, N)
-        for i, f in enumerate(_NET_LANE_FLOAT):
-            rec[f][0] = floats[:, i].reshape(L, N)
-        rec["out_queue"][0] = out.reshape(L, K)
-        return rec.tobytes()
+        head = NET_HEAD.pack(t, tick, weather, pending) + self._phase.pack(*phase)
+        return b"".join((head, ints.tobytes(), floats.tobytes(), out.tobytes()))

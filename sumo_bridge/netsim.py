@@ -68,6 +68,7 @@ class Accident:
         self.stop_time = 0.0
         self.events: dict[str, object] = {}
         self.approaches: tuple[str, ...] = ()
+        self.removed: set[str] = set()  # the vehicles it removed (the measurement skips them)
 
     def bind(self, tls_ids: Sequence[str]) -> None:
         lanes = [ln for t in tls_ids for ln in libsumo.trafficlight.getControlledLanes(t)]
@@ -106,6 +107,7 @@ class Accident:
         if t >= self.stop_time + self.duration:
             try:
                 veh.remove(self.victim)
+                self.removed.add(self.victim)
                 self.events.update(accident_end="removed", accident_end_time=t)
             except libsumo.TraCIException:
                 self.events.update(accident_end="left", accident_end_time=t)
@@ -126,6 +128,9 @@ class NetSimulation(Simulation):
         super().__init__(cfg)
         plans = cfg.plans
         self._net = NetMeasure(cfg)
+        self._accident = Accident(cfg) if cfg.disturbances.accident else None
+        if self._accident is not None:
+            self._accident.removed = self._net.gone
         self._tls = [p.tls_id for p in plans]
         self._yellows = [p.yellows for p in plans]
         self._greens = [len(p.greens) for p in plans]
@@ -134,7 +139,6 @@ class NetSimulation(Simulation):
         self._green = [0] * len(plans)  # the green each light shows (protocol)
         self._shown = [-1] * len(plans)  # the last green seen (program policy)
         self._switches = [0] * len(plans)
-        self._accident = Accident(cfg) if cfg.disturbances.accident else None
         self._dt = 1.0
 
     def start(self, advance: bool = True) -> bytes | None:  # type: ignore[override]

@@ -132,6 +132,7 @@ class SumoPool:
         trip_outputs: bool = True,
         cache_dir: str | None = None,
         spin_s: float | None = None,
+        keep_outputs: bool = False,
     ):
         if workers < 1:
             raise ValueError(f"workers: expected >= 1, got {workers}")
@@ -147,6 +148,8 @@ class SumoPool:
         self.max_time = max_time
         self.measure_mode = measure_mode
         self.trip_outputs = trip_outputs
+        # a network run leaves its SUMO outputs in out_root until close (summary.events["outputs"])
+        self.keep_outputs = keep_outputs
         if spin_s is None:  # spinning only pays while no worker waits for a core
             spin_s = SPIN_S if workers <= (os.cpu_count() or 1) else 0.0
         if spin_s < 0:
@@ -250,13 +253,18 @@ class SumoPool:
             out_root=self.out_root,
             plans=self.plans or (),
             yellow_s=sc.signals.yellow_s if network else 3,  # type: ignore[union-attr]
+            keep_outputs=self.keep_outputs,
         )
         return replace(cfg, **overrides)
 
+    @property
+    def program_light(self) -> dict[str, Any]:
+        """The `start`/`launch` options that leave the lights to the net's own programs."""
+        return {"light_policy": "program"} if self.plans is not None else {"initial_phase": None}
+
     def program_config(self, seed: int, **overrides: Any) -> RunConfig:
         """A run with the lights left to the net's own programs (the benchmark floors)."""
-        light = {"light_policy": "program"} if self.plans is not None else {"initial_phase": None}
-        return self.run_config(seed, **light, **overrides)
+        return self.run_config(seed, **self.program_light, **overrides)
 
     def start(
         self,

@@ -6,6 +6,7 @@ controlled lights, N observed lanes and K outbound lanes per light (padded to th
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
@@ -88,28 +89,36 @@ class NetTickBatch(NamedTuple):
     out_queue: np.ndarray  # (B, L, K) int32
 
 
-NET_RECORD_FIELDS = NetTickBatch._fields[3:]  # what a worker sends per tick (not done/valid)
-_NET_LANE_INT = ("count", "halting", "queue", "approach", "bus", "heavy")
-_NET_LANE_FLOAT = ("wait", "speed", "co2", "idle")
+NET_LANE_INT = ("count", "halting", "queue", "approach", "bus", "heavy")
+NET_LANE_FLOAT = ("wait", "speed", "co2", "idle")
+NET_HEAD = struct.Struct("<di?i")  # time, tick, weather, pending: a network record's first bytes
 
 
 def net_record_dtype(lights: int, lanes: int, out_lanes: int) -> np.dtype:
-    """The packed numpy record of one network tick (a run's records decode in one frombuffer)."""
-    ln, lk = (lights, lanes), (lights, out_lanes)
-    formats = {
-        "time": "<f8", "tick": "<i4", "weather": "?", "pending": "<i4", "phase": ("<i4", lights),
-        **{f: ("<i4", ln) for f in _NET_LANE_INT}, **{f: ("<f8", ln) for f in _NET_LANE_FLOAT},
-        "out_queue": ("<i4", lk),
-    }  # fmt: skip
-    names = ["time", *NET_RECORD_FIELDS]
-    return np.dtype({"names": names, "formats": [formats[f] for f in names]}, align=False)
+    """The packed record of one network tick, as a worker sends it: the head (NET_HEAD), phase,
+    the integer lane fields as one (6, L, N) block and the float ones as one (4, L, N) block (in
+    NET_LANE_INT / NET_LANE_FLOAT order), out_queue. A run's records decode in one frombuffer."""
+    return np.dtype(
+        [
+            ("time", "<f8"), ("tick", "<i4"), ("weather", "?"), ("pending", "<i4"),
+            ("phase", "<i4", (lights,)),
+            ("lane_int", "<i4", (len(NET_LANE_INT), lights, lanes)),
+            ("lane_float", "<f8", (len(NET_LANE_FLOAT), lights, lanes)),
+            ("out_queue", "<i4", (lights, out_lanes)),
+        ]
+    )  # fmt: skip
 
 
-def empty_net_batch(b: int, lights: int, lanes: int, out_lanes: int) -> NetTickBatch:
-    rec = np.zeros(b, net_record_dtype(lights, lanes, out_lanes))
-    fields = {f: np.ascontiguousarray(rec[f]) for f in rec.dtype.names}
-    fields["phase"][:] = -1
-    return NetTickBatch(done=np.zeros(b, bool), valid=np.zeros(b, bool), **fields)
+def net_batch_views(records: np.ndarray, done: np.ndarray, valid: np.ndarray) -> NetTickBatch:
+    """A NetTickBatch whose fields are views into (B,) or (T,) records (net_record_dtype)."""
+    lane_int, lane_float = records["lane_int"], records["lane_float"]
+    return NetTickBatch(
+        time=records["time"], done=done, valid=valid, tick=records["tick"],
+        weather=records["weather"], pending=records["pending"], phase=records["phase"],
+        **{f: lane_int[:, k] for k, f in enumerate(NET_LANE_INT)},
+        **{f: lane_float[:, k] for k, f in enumerate(NET_LANE_FLOAT)},
+        out_queue=records["out_queue"],
+    )  # fmt: skip
 
 
 def empty_batch(b: int) -> TickBatch:

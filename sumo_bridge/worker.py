@@ -2,6 +2,13 @@
 
 Requests come as frames (sumo_bridge.wire) on one pipe, replies go on the other. After sending
 a record the worker polls for `spin_s` before it sleeps on its pipe (see sumo_bridge.slots).
+
+Each run is served by a child forked for it, which inherits the pipes and exits when the run
+ends; the worker itself never runs SUMO. libsumo is not deterministic across runs in one
+process (on cologne1 the same seed's third run in a process differs from its first), but a
+child forked from a worker that never ran SUMO starts every run from the same state, so a run
+(and its replay on a fresh worker) depends on its seed only. A child that dies takes its worker
+with it (same exit code), so a crash reads as before: EOF on the reply pipe.
 """
 
 from __future__ import annotations
@@ -50,10 +57,18 @@ def worker_main(down: Connection, up: Connection, spin_s: float = 0.0) -> None:
     `spin_s`: how long to poll for the next message before sleeping (sumo_bridge.slots)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent()
+    try:
+        _serve(down, up, spin_s)
+    except _Stop:
+        pass
+
+
+def _serve(down: Connection, up: Connection, spin_s: float) -> None:
     fd, out = down.fileno(), up.fileno()
     poller = select.poll()
     poller.register(fd, select.POLLIN)
     sim: Simulation | None = None
+    child = False  # this process is a run's forked child
     while True:
         if spin_s > 0 and sim is not None:
             _spin_until_readable(poller, spin_s)
@@ -64,6 +79,10 @@ def worker_main(down: Connection, up: Connection, spin_s: float = 0.0) -> None:
         op = msg[0]
         if op == "close":
             break
+        if op in _RUNS and not child:
+            if not _forked():
+                continue  # the child served the whole run
+            child = True
         try:
             if op == "start":
                 sim = make_simulation(msg[1])
@@ -110,8 +129,42 @@ def worker_main(down: Connection, up: Connection, spin_s: float = 0.0) -> None:
             break
         if reply[0] == "done":
             sim = None
+        if child and _run_over(reply):
+            os._exit(0)
     if sim is not None:
         sim.cleanup()
+    if child:
+        os._exit(_CLOSED)  # the pool closed (or died) mid-run: the worker stops too
+
+
+_RUNS = ("start", "replay", "bare")  # the messages that begin a run (in a forked child)
+_CLOSED = 75  # a child's exit code: its worker should stop as well
+
+
+class _Stop(Exception):
+    pass
+
+
+def _forked() -> bool:
+    """Fork a child for the next run: True in the child. The worker waits for it; a child that
+    read "close" stops the worker, one that died kills it with the child's exit code."""
+    pid = os.fork()
+    if pid == 0:
+        _die_with_parent()  # PR_SET_PDEATHSIG is not inherited through fork
+        return True
+    _, status = os.waitpid(pid, 0)
+    code = os.waitstatus_to_exitcode(status)
+    if code == _CLOSED:
+        raise _Stop
+    if code != 0:
+        os._exit(code if code > 0 else 128 - code)  # killed by signal N: 128 + N, as a shell
+    return False
+
+
+def _run_over(reply: tuple) -> bool:
+    """A run's child has sent its last reply (the run ended, failed or was replayed to its end)."""
+    kind = reply[0]
+    return kind in ("done", "error", "bare") or (kind == "recs" and reply[1][1] is not None)
 
 
 def _beat(fd: int, out: int, poller: select.poll, spin_s: float) -> Callable[[], None]:

@@ -46,3 +46,16 @@ def test_bridge_overhead__rejects_a_zero_count(capsys):
     with pytest.raises(SystemExit):
         bridge_overhead.main(["--seeds", "0"])
     assert "--seeds must be >= 1, got 0" in capsys.readouterr().err
+
+
+def test_bridge_overhead__a_network_scenario_with_its_floors(tmp_path, capsys, resco_dir):
+    path = tmp_path / "overhead.json"
+    argv = ["--scenario", "resco/cologne1", "--seeds", "1", "--workers", "1", "--repeats", "1"]
+    out = bridge_overhead.main([*argv, "--floor", "--json", str(path)])
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert re.fullmatch(r"overhead: \d+\.\d+", lines[-1])
+    assert "scenario cologne1 (1 lights)" in lines[0]
+    data = json.loads(path.read_text())
+    assert data["ratio"] == out["ratio"] and data["lights"] == 1
+    assert data["ticks"] == 361  # the observation at begin, then 360 decisions
+    assert data["round_trips"] == 360 and "360 round trips" in lines[-5]

@@ -3,6 +3,7 @@ input gives before any run (no SUMO here)."""
 
 import dataclasses
 import json
+import tomllib
 
 import pytest
 
@@ -24,7 +25,8 @@ def test_resco_map__protocol_and_plans_as_resco_md_tables(name, table, resco_dir
     m = table["maps"][name]
     assert sc.is_network and sc.signal is None and sc.label == f"{name}/S0"
     sim = sc.simulation
-    assert (sim.begin, sim.end, sim.decision_interval) == (m["begin"], m["end"], m["decision_step_s"])
+    assert (sim.begin, sim.end) == (m["begin"], m["end"])
+    assert sim.decision_interval == m["decision_step_s"]
     assert (sim.end - sim.begin) / sim.decision_interval == m["decisions_per_episode"]
     assert sc.signals.yellow_s == m["yellow_s"] and sc.signals.greens == "resco"
     assert sc.network.net_file == str(resco_dir / name / f"{name}.net.xml")
@@ -61,7 +63,8 @@ def test_user_network__defaults_derived_from_the_net(resco_dir):
     d = resco_dir / "cologne3"
     sc = user_network(d / "cologne3.net.xml", d / "cologne3.rou.xml")
     assert sc.name == "user" and sc.signals.greens == "derived" and sc.signals.controlled == ()
-    assert (sc.simulation.begin, sc.simulation.end, sc.simulation.decision_interval) == (0, 3600, 10)
+    sim = sc.simulation
+    assert (sim.begin, sim.end, sim.decision_interval) == (0, 3600, 10)
     plans = signal_plans(sc)
     ids = [p.tls_id for p in plans]
     assert ids == sorted(ids, key=str.encode) and len(ids) == 3
@@ -93,7 +96,8 @@ def _protocol(tmp_path, text):
 @pytest.mark.parametrize(
     ("text", "match"),
     [
-        ('[signals]\ncontrolled = ["nope"]\n', r"signals\.controlled\[0\]: no traffic light 'nope'"),
+        ('[signals]\ncontrolled = ["nope"]\n',
+         r"signals\.controlled\[0\]: no traffic light 'nope'"),
         ('[signals.greens]\n"32319828" = ["GGgg"]\n',
          r"signals\.greens\.32319828\[0\]: state 'GGgg' has 4 signals; light '32319828' has 8"),
         ('[signals.greens]\n"32319828" = ["rrrrrrrr"]\n', "shows no green"),
@@ -127,15 +131,13 @@ def test_user_network__routes_of_another_net_are_refused(resco_dir):
 def test_user_network__missing_files_are_named(resco_dir, tmp_path):
     with pytest.raises(ScenarioError, match=r"network\.route_files\[0\]: file not found"):
         user_network(resco_dir / "cologne8" / "cologne8.net.xml", tmp_path / "none.rou.xml")
+    d = resco_dir / "cologne8"
     with pytest.raises(ScenarioError, match="cannot read the signal protocol"):
-        user_network(resco_dir / "cologne8" / "cologne8.net.xml",
-                     resco_dir / "cologne8" / "cologne8.rou.xml", tmp_path / "none.toml")  # fmt: skip
+        user_network(d / "cologne8.net.xml", d / "cologne8.rou.xml", tmp_path / "none.toml")
 
 
 def test_parse_scenario__a_network_scenario_takes_no_junction_tables():
     with open(SCENARIO_DIR / "resco" / "cologne1.toml", "rb") as f:
-        import tomllib
-
         table = tomllib.load(f)
     table["directions"] = {"NS": ["a"], "EW": ["b"]}
     with pytest.raises(ScenarioError, match=r"directions: a network scenario's \[signals\]"):
