@@ -29,7 +29,7 @@ from sumo_bridge._libsumo import libsumo
 from sumo_bridge.delay import read_schedule, read_tripinfo, resco_metrics
 from sumo_bridge.netmeasure import NetMeasure
 from sumo_bridge.scenario import BUSIEST
-from sumo_bridge.simulation import Simulation, _inject
+from sumo_bridge.simulation import Simulation, _inject, hold_victim, stop_victim
 from sumo_bridge.truth import read_truth
 from sumo_bridge.types import LEAVE_LIGHT, RunConfig, RunSummary
 
@@ -94,30 +94,13 @@ class Accident:
                     best, victim = pos, v
             if victim is not None:
                 self.victim, self.stop_time, self.state = victim, t, "active"
-                self.events.update(
-                    accident_edge=self.edge,
-                    accident_victim=victim,
-                    accident_lane=veh.getLaneIndex(victim),
-                    accident_position=best,
-                    accident_stop_time=t,
-                )
-                veh.setSpeed(victim, 0.0)
-                veh.setSpeedMode(victim, 0)
+                self.events["accident_edge"] = self.edge
+                stop_victim(victim, best, t, self.events)
             return
-        if t >= self.stop_time + self.duration:
-            try:
-                veh.remove(self.victim)
+        if hold_victim(self.victim, t, self.stop_time + self.duration, self.events):
+            self.state = "over"
+            if self.events["accident_end"] == "removed":
                 self.removed.add(self.victim)
-                self.events.update(accident_end="removed", accident_end_time=t)
-            except libsumo.TraCIException:
-                self.events.update(accident_end="left", accident_end_time=t)
-            self.state = "over"
-            return
-        try:
-            veh.setSpeed(self.victim, 0.0)
-        except libsumo.TraCIException:  # the victim has left the network: the accident is over
-            self.state = "over"
-            self.events.update(accident_end="left", accident_end_time=t)
 
 
 class NetSimulation(Simulation):

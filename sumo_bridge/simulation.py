@@ -212,30 +212,44 @@ class Simulation:
                         best, victim = pos, v
             if victim is not None:
                 self._victim, self._stop_time, self._acc_state = victim, t, "active"
-                self._events.update(
-                    accident_victim=victim,
-                    accident_lane=veh.getLaneIndex(victim),
-                    accident_position=best,
-                    accident_stop_time=t,
-                )
-                veh.setSpeed(victim, 0.0)
-                veh.setSpeedMode(victim, 0)
+                stop_victim(victim, best, t, self._events)
             return
         victim = self._victim
         assert victim is not None
-        if t >= self._stop_time + dist.accident_duration_s:
-            try:
-                veh.remove(victim)
-                self._events.update(accident_end="removed", accident_end_time=t)
-            except libsumo.TraCIException:
-                self._events.update(accident_end="left", accident_end_time=t)
+        if hold_victim(victim, t, self._stop_time + dist.accident_duration_s, self._events):
             self._acc_state = "over"
-            return
+
+
+def stop_victim(victim: str, position: float, t: float, events: dict) -> None:
+    """An accident's victim stops where it is (SPEC 3), recorded in `events`."""
+    veh = libsumo.vehicle
+    events.update(
+        accident_victim=victim,
+        accident_lane=veh.getLaneIndex(victim),
+        accident_position=position,
+        accident_stop_time=t,
+    )
+    veh.setSpeed(victim, 0.0)
+    veh.setSpeedMode(victim, 0)
+
+
+def hold_victim(victim: str, t: float, end: float, events: dict) -> bool:
+    """The stopped victim stays stopped until `end`, then is removed; True once the accident is
+    over (removed, or it had left the network), recorded in `events`."""
+    veh = libsumo.vehicle
+    if t >= end:
         try:
-            veh.setSpeed(victim, 0.0)
-        except libsumo.TraCIException:  # the victim has left the network: the accident is over
-            self._acc_state = "over"
-            self._events.update(accident_end="left", accident_end_time=t)
+            veh.remove(victim)
+            events.update(accident_end="removed", accident_end_time=t)
+        except libsumo.TraCIException:
+            events.update(accident_end="left", accident_end_time=t)
+        return True
+    try:
+        veh.setSpeed(victim, 0.0)
+    except libsumo.TraCIException:  # the victim has left the network: the accident is over
+        events.update(accident_end="left", accident_end_time=t)
+        return True
+    return False
 
 
 def _inject(kind: str, cfg: RunConfig) -> None:
