@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-RUN_KEY = ["scenario", "controller", "seed"]
+RUN_KEY = ["map", "scenario", "controller", "seed"]
 TICK_KEY = [*RUN_KEY, "tick"]
 # Columns that name a configuration or a machine, not a result.
 IGNORED = {"config_hash", "network", "retried", "error"}
@@ -28,6 +28,8 @@ EXACT_TICKS = ("action", "phase", "light_set", "observed_ns", "observed_ew")
 def _load(folder: Path, name: str, key: list[str]) -> pd.DataFrame:
     """The table sorted by its key, without columns that hold no value (another controller's)."""
     table = pd.read_parquet(folder / name).dropna(axis=1, how="all")
+    if "map" not in table:  # outputs from before maps: the junction's runs
+        table["map"] = ""
     return table.sort_values(key).reset_index(drop=True)
 
 
