@@ -32,6 +32,7 @@ TRACE_COLUMNS = (
     "idle_time_EW",
 )
 _NUMERIC = tuple(c for c in TRACE_COLUMNS if c != "controller")
+_INTEGER = tuple(c for c in _NUMERIC if c != "ttime" and "CO2" not in c and "idle" not in c)
 
 
 @dataclass(frozen=True)
@@ -81,17 +82,7 @@ def read_traces(path: str | Path) -> list[TraceRun]:
                     raise ValueError(
                         f"{path}: row {row_number}: column {column!r} is not finite: {text!r}"
                     )
-            for column in (
-                "scenario",
-                "seed",
-                "phase",
-                "vehicles_NS",
-                "vehicles_EW",
-                "observed_NS",
-                "observed_EW",
-                "bus_count_NS",
-                "bus_count_EW",
-            ):
+            for column in _INTEGER:
                 if values[column] != int(values[column]) or values[column] < 0:
                     raise ValueError(
                         f"{path}: row {row_number}: column {column!r} must be a non-negative "

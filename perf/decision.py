@@ -4,7 +4,6 @@ per light-decision, beside the same call on a one-light map."""
 
 from __future__ import annotations
 
-import time
 from types import SimpleNamespace
 from typing import Any
 
@@ -16,6 +15,7 @@ from aifjax.traffic.network import plan_arrays
 from aifjax.traffic.sensor import SensorConfig
 from closedloop.driver import _decide_fn
 from closedloop.network import NetworkWiring
+from perf.timing import time_jax
 
 
 def random_batch(plans, rows: int, seed: int = 0) -> SimpleNamespace:
@@ -55,15 +55,8 @@ def time_decision(
     roots = jax.vmap(jax.random.key)(np.arange(rows, dtype=np.uint32))
     args = (params, state, wiring.measure(batch), roots, batch.tick, np.arange(rows),
             np.ones(rows, bool))  # fmt: skip
-    t0 = time.perf_counter()
-    jax.block_until_ready(decide(*args))
-    compile_s = time.perf_counter() - t0
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(decide(*args))
-        times.append(time.perf_counter() - t0)
-    call = float(np.median(times))
+    compile_s, (median_us, _) = time_jax(decide, args, repeats)
+    call = median_us * 1e-6
     return {
         "controller": name,
         "lights": len(plans),
