@@ -150,3 +150,40 @@ def test_sweep__interrupted_saves_finished_runs_says_so_in_one_line_and_resumes(
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 0, err
     assert f"30 runs ({saved} already done)" in err
+
+
+def test_sweep__a_network_map_command_writes_rescos_metrics(tmp_path):
+    out = tmp_path / "out"
+    argv = ["--config", "resco_quick", "--maps", "cologne1", "--seeds", "1", "--workers", "2",
+            "--controllers", "max_pressure", "fixed_time", "--no-timing",
+            "--out", str(out)]  # fmt: skip
+    code, _, err = _run_cli(argv, tmp_path)
+    assert code == 0, err
+    runs = pd.read_parquet(out / "runs.parquet")
+    columns = ("map", "controller", "seed", "delay_mean", "trip_time_mean", "waiting_time_mean",
+               "throughput", "switches", "n_lights", "sumo_version")  # fmt: skip
+    assert set(columns) <= set(runs.columns)
+    assert set(runs["map"]) == {"cologne1"} and (runs.n_lights == 1).all()
+    # the observation at begin and one after each of RESCO's 360 decisions of 10 s
+    assert (runs.n_ticks == 361).all()
+    mp, ft = (
+        runs.set_index("controller").loc[c, "delay_mean"] for c in ("max_pressure", "fixed_time")
+    )
+    assert 5 < mp < ft < 200
+    report = (out / "report.md").read_text()
+    assert "| cologne1 | S0 | max_pressure | 1 |" in report
+    assert (out / "fig_delay.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--maps", "nowhere"], "nowhere"),
+        (["--maps", "cologne1", "--controllers", "aif_reference"], "has no network version"),
+        (["--scenarios", "0"], "scenario 0 (clean detectors) is for network maps"),
+    ],
+)
+def test_sweep__bad_network_configuration_is_a_clear_error(argv, message, tmp_path, capsys):
+    assert sweep.main(["--config", "resco_quick" if "--maps" in argv else "quick", *argv,
+                       "--out", str(tmp_path / "out")]) == 2  # fmt: skip
+    assert message in capsys.readouterr().err
