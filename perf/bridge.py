@@ -51,14 +51,28 @@ def leave_light(batch: TickBatch | NetTickBatch) -> np.ndarray:
     return _LEAVE[shape]
 
 
+def _stat(pid: int | str) -> list[str]:
+    with open(f"/proc/{pid}/stat") as f:
+        return f.read().rsplit(")", 1)[1].split()
+
+
 def cpu_s(pids: list[int | None]) -> float:
-    """CPU time (user + system) of this process and the given worker processes, s."""
+    """CPU time (user + system) of this process and the given worker processes with their runs'
+    forked children: the ones reaped (cutime, cstime) and the ones still alive, s."""
     tick = os.sysconf("SC_CLK_TCK")
     total = time.process_time()
     for pid in pids:
-        with open(f"/proc/{pid}/stat") as f:
-            fields = f.read().rsplit(")", 1)[1].split()
-        total += (int(fields[11]) + int(fields[12])) / tick
+        total += sum(int(x) for x in _stat(pid)[11:15]) / tick  # utime stime cutime cstime
+        try:
+            with open(f"/proc/{pid}/task/{pid}/children") as f:
+                children = f.read().split()
+        except OSError:
+            children = []
+        for child in children:
+            try:
+                total += sum(int(x) for x in _stat(child)[11:13]) / tick
+            except OSError:  # reaped meanwhile: counted in the worker's cutime from now on
+                pass
     return total
 
 

@@ -17,12 +17,11 @@ each junction), the cheapest per tick, with per-lane calls within noise.
 
 from __future__ import annotations
 
+import itertools
 import struct
 
-import numpy as np
-
 from sumo_bridge._libsumo import libsumo
-from sumo_bridge.types import NET_HEAD, NET_LANE_FLOAT, NET_LANE_INT, RunConfig, net_record_dtype
+from sumo_bridge.types import NET_CELL, NET_HEAD, RunConfig, net_record_dtype
 
 HALTING_SPEED = 0.1  # m/s, SUMO's halting threshold
 BUS_CLASSES = frozenset({"bus"})
@@ -99,10 +98,6 @@ class NetMeasure:
         self.direct_lanes = tuple(direct)
         self.all_lanes = tuple(dict.fromkeys([ln for ls in self.lanes for ln in ls]
                                              + list(self.direct_lanes)))  # fmt: skip
-        # flat positions of the real (light, lane) cells in the padded (L, N) grid
-        self.flat = np.array([l * N + n for l, ls in enumerate(self.lanes) for n in range(len(ls))])
-        self.flat_out = np.array([l * K + k for l, row in enumerate(self.out_from)
-                                  for k in range(len(row))], np.int64)  # fmt: skip
         self.kind: dict[str, int] = {}  # vehicle id -> 0 other, 1 heavy, 2 bus
         # vehicles removed since the last step (an accident's victim): the subscription results
         # are the step's, so they still list them until the next step
@@ -110,14 +105,26 @@ class NetMeasure:
         self.length: dict[str, float] = {}
         self.pending_sum = 0
         self.pending_max = 0
-        self.cum_idle = np.zeros(L)
-        self.cum_co2 = np.zeros(L)
-        self._light_of_cell = np.repeat(np.arange(L), [len(ls) for ls in self.lanes])
-        # the record's lane blocks, (fields, L * N): padding cells stay zero
-        self._ints = np.zeros((len(NET_LANE_INT), L * N), "<i4")
-        self._floats = np.zeros((len(NET_LANE_FLOAT), L * N), "<f8")
-        self._out = np.zeros(L * K, "<i4")
+        self.cum_idle = [0.0] * L
+        self.cum_co2 = [0.0] * L
+        # the record is packed in place: padding cells and out lanes stay zero
+        self._buf = bytearray(self.dtype.itemsize)
         self._phase = struct.Struct(f"<{L}i")
+        cells = NET_HEAD.size + self._phase.size
+        self._offsets = [
+            [cells + (l * N + n) * NET_CELL.size for n in range(len(ls))]
+            for l, ls in enumerate(self.lanes)
+        ]
+        self._out = struct.Struct(f"<{L * K}i")
+        self._out_at = cells + L * N * NET_CELL.size
+        # each light's outbound queues: index into (every light's lanes' queues, then direct's)
+        start = list(itertools.accumulate((len(ls) for ls in self.lanes), initial=0))
+        n_cells = start[-1]
+        self._out_src = [
+            (l * K + k, n_cells + n if own < 0 else start[own] + n)
+            for l, row in enumerate(self.out_from)
+            for k, (own, n) in enumerate(row)
+        ]
 
     def bind(self) -> None:
         """After libsumo.start: lane lengths, and the lanes' subscriptions."""
@@ -126,15 +133,20 @@ class NetMeasure:
             self.length[ln] = lane.getLength(ln)
             lane.subscribe(ln, _LANE_VARS)
 
-    def _observe(self, book: WaitBook, lanes, res, gone, seen, rows) -> None:
-        """One observer's lanes: a row (count, halting, queue, approach, bus, heavy, wait,
-        speed, co2, idle) per lane appended to `rows`; its wait book updated. `res`: the lanes'
-        subscription results, `gone`: vehicles to skip."""
+    def _observe(self, book: WaitBook, lanes, light, res, gone, seen, queues) -> None:
+        """One observer's lanes: light `light`'s lanes are packed in the record as cells (count,
+        halting, queue, approach, bus, heavy, wait, speed, co2, idle) and added to its idle and
+        CO2 (-1: the direct observer, not recorded); each lane's queue is appended to `queues`;
+        the wait book is updated. `res`: the lanes' subscription results, `gone`: vehicles to
+        skip."""
         veh, D, kind = libsumo.vehicle, self.D, self.kind
         get_pos, next_tls, get_speed, get_wait = _VEHICLE_READS
         detected: set[str] = set()
         wait_of = book.wait
-        for ln in lanes:
+        pack, buf = NET_CELL.pack_into, self._buf
+        offsets = self._offsets[light] if light >= 0 else ()
+        co2_sum = idle_sum = 0.0
+        for n, ln in enumerate(lanes):
             c = h = q = a = b = hv = 0
             w = s = 0.0
             r = res[ln]
@@ -174,36 +186,36 @@ class NetMeasure:
                         hv += 1
                         if k == 2:
                             b += 1
-            rows.append((c, h, q, a, b, hv, w, s, r[_CO2], r[_WAIT]))
+            queues.append(q)
+            if offsets:
+                co2, idle = r[_CO2], r[_WAIT]
+                pack(buf, offsets[n], c, h, q, a, b, hv, w, s, co2, idle)
+                co2_sum += co2
+                idle_sum += idle
         book.end(detected)
+        if light >= 0:
+            self.cum_co2[light] += co2_sum
+            self.cum_idle[light] += idle_sum
 
     def __call__(self, t: float, tick: int, weather: bool, phase: list[int]) -> bytes:
         res = libsumo.lane.getAllSubscriptionResults()
         gone = set(self.gone)
         self.gone.clear()  # shared with the accident that fills it
         seen: dict[str, tuple | None] = {}
-        rows: list[tuple] = []
-        for book, lanes in zip(self.books, self.lanes, strict=True):
-            self._observe(book, lanes, res, gone, seen, rows)
-        direct: list[tuple] = []
+        queues: list[int] = []  # every light's lanes in order, then the direct observer's
+        for light, (book, lanes) in enumerate(zip(self.books, self.lanes, strict=True)):
+            self._observe(book, lanes, light, res, gone, seen, queues)
         if self.direct_lanes:
-            self._observe(self.direct, self.direct_lanes, res, gone, seen, direct)
-        cells = np.array(rows, np.float64).T  # (10, cells): the _observe rows
-        ints, floats, flat = self._ints, self._floats, self.flat
-        ints[:, flat] = cells[:6]
-        floats[:, flat] = cells[6:]  # wait, speed, co2, idle
-        self.cum_co2 += np.bincount(self._light_of_cell, cells[8], len(self.lanes))
-        self.cum_idle += np.bincount(self._light_of_cell, cells[9], len(self.lanes))
-        out = self._out
-        if len(self.flat_out):
-            N = self.shape[1]
-            out[self.flat_out] = [
-                direct[n][2] if own < 0 else ints[2, own * N + n]
-                for row in self.out_from
-                for own, n in row
-            ]
+            self._observe(self.direct, self.direct_lanes, -1, res, gone, seen, queues)
+        buf = self._buf
+        if self._out_src:
+            out = [0] * (self._out.size // 4)
+            for at, src in self._out_src:
+                out[at] = queues[src]
+            self._out.pack_into(buf, self._out_at, *out)
         pending = len(libsumo.simulation.getPendingVehicles())
         self.pending_sum += pending
         self.pending_max = max(self.pending_max, pending)
-        head = NET_HEAD.pack(t, tick, weather, pending) + self._phase.pack(*phase)
-        return b"".join((head, ints.tobytes(), floats.tobytes(), out.tobytes()))
+        NET_HEAD.pack_into(buf, 0, t, tick, weather, pending)
+        self._phase.pack_into(buf, NET_HEAD.size, *phase)
+        return bytes(buf)

@@ -26,11 +26,11 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from sumo_bridge._libsumo import libsumo
-from sumo_bridge.delay import read_schedule, read_tripinfo, resco_metrics
+from sumo_bridge.delay import read_schedule, resco_metrics
 from sumo_bridge.netmeasure import NetMeasure
 from sumo_bridge.scenario import BUSIEST
 from sumo_bridge.simulation import Simulation, _inject, hold_victim, stop_victim
-from sumo_bridge.truth import read_truth
+from sumo_bridge.truth import read_net_truth
 from sumo_bridge.types import LEAVE_LIGHT, RunConfig, RunSummary
 
 GREEN_S = 1e6  # an installed green's duration: it never runs out between two decisions
@@ -259,10 +259,9 @@ class NetSimulation(Simulation):
         events = dict(self._accident.events) if self._accident is not None else {}
         try:
             if cfg.trip_outputs and self._outdir is not None:
-                truth = read_truth(self._outdir)
+                truth, trips = read_net_truth(self._outdir)
                 truth["pending_max"] = float(net.pending_max)
                 truth["pending_mean"] = net.pending_sum / max(self._ticks, 1)
-                trips = read_tripinfo(os.path.join(self._outdir, "tripinfo.xml"))
                 stamps = tuple((p, os.stat(p).st_mtime) for p in cfg.route_files)
                 truth.update(resco_metrics(trips, _schedule(stamps), cfg.begin, self._time))
             for key in ("switches", "cum_idle", "cum_co2"):

@@ -92,18 +92,18 @@ class NetTickBatch(NamedTuple):
 NET_LANE_INT = ("count", "halting", "queue", "approach", "bus", "heavy")
 NET_LANE_FLOAT = ("wait", "speed", "co2", "idle")
 NET_HEAD = struct.Struct("<di?i")  # time, tick, weather, pending: a network record's first bytes
+NET_CELL = struct.Struct("<6i4d")  # one (light, lane) cell: NET_LANE_INT, then NET_LANE_FLOAT
+_CELL_DTYPE = np.dtype([(f, "<i4") for f in NET_LANE_INT] + [(f, "<f8") for f in NET_LANE_FLOAT])
 
 
 def net_record_dtype(lights: int, lanes: int, out_lanes: int) -> np.dtype:
     """The packed record of one network tick, as a worker sends it: the head (NET_HEAD), phase,
-    the integer lane fields as one (6, L, N) block and the float ones as one (4, L, N) block (in
-    NET_LANE_INT / NET_LANE_FLOAT order), out_queue. A run's records decode in one frombuffer."""
+    the (L, N) lane cells (NET_CELL each), out_queue. A run's records decode in one frombuffer."""
     return np.dtype(
         [
             ("time", "<f8"), ("tick", "<i4"), ("weather", "?"), ("pending", "<i4"),
             ("phase", "<i4", (lights,)),
-            ("lane_int", "<i4", (len(NET_LANE_INT), lights, lanes)),
-            ("lane_float", "<f8", (len(NET_LANE_FLOAT), lights, lanes)),
+            ("lanes", _CELL_DTYPE, (lights, lanes)),
             ("out_queue", "<i4", (lights, out_lanes)),
         ]
     )  # fmt: skip
@@ -111,12 +111,11 @@ def net_record_dtype(lights: int, lanes: int, out_lanes: int) -> np.dtype:
 
 def net_batch_views(records: np.ndarray, done: np.ndarray, valid: np.ndarray) -> NetTickBatch:
     """A NetTickBatch whose fields are views into (B,) or (T,) records (net_record_dtype)."""
-    lane_int, lane_float = records["lane_int"], records["lane_float"]
+    lanes = records["lanes"]
     return NetTickBatch(
         time=records["time"], done=done, valid=valid, tick=records["tick"],
         weather=records["weather"], pending=records["pending"], phase=records["phase"],
-        **{f: lane_int[:, k] for k, f in enumerate(NET_LANE_INT)},
-        **{f: lane_float[:, k] for k, f in enumerate(NET_LANE_FLOAT)},
+        **{f: lanes[f] for f in NET_LANE_INT + NET_LANE_FLOAT},
         out_queue=records["out_queue"],
     )  # fmt: skip
 

@@ -1,8 +1,10 @@
 """Trip-level truth from SUMO's outputs, on hand-written files (the pool tests read real ones)."""
 
+import numpy as np
 import pytest
 
-from sumo_bridge.truth import read_truth
+from sumo_bridge.delay import read_tripinfo
+from sumo_bridge.truth import read_net_truth, read_truth
 
 _TRIP = (
     '<tripinfo id="{id}" depart="0.00" departLane="e_0" departPos="5.10" departSpeed="0.00" '
@@ -64,3 +66,15 @@ def test_read_truth__a_trip_without_emissions_is_refused(tmp_path):
     _write(tmp_path, _TRIPS, with_emissions=False)
     with pytest.raises(RuntimeError, match="2 trips but 1 complete records"):
         read_truth(str(tmp_path))
+
+
+def test_read_net_truth__the_truth_and_the_trips_as_delay_reads_them(tmp_path):
+    trips = [*_TRIPS, {**_TRIPS[0], "id": "c&amp;d"}]
+    _write(tmp_path, trips)
+    truth, columns = read_net_truth(str(tmp_path))
+    assert truth == read_truth(str(tmp_path))
+    expected = read_tripinfo(tmp_path / "tripinfo.xml")
+    assert columns.keys() == expected.keys()
+    for key, value in expected.items():
+        np.testing.assert_array_equal(columns[key], value, err_msg=key)
+    assert list(columns["id"]) == ["a", "b", "c&d"]
