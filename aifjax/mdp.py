@@ -1,0 +1,383 @@
+"""Categorical POMDPs with several modalities and factor dependencies (pymdp 1.0's model class).
+
+A modality m depends on the state factors ``a_deps[m]``: A_m (O_m, *S[a_deps[m]]), column
+stochastic over its first axis. The transition of factor f depends on the state factors
+``b_deps[f]`` and the control factors ``b_controls[f]``: B_f (*U[b_controls[f]], *S[b_deps[f]],
+S_f), row = from (the last axis is the next state), so with b_deps = (f,) and one control factor
+B_f[u] is the core's ``transitions[f, a]`` (b' = b @ B). pymdp's B_f (S_f, *S[deps], U_f) is
+``np.moveaxis(B_f, (0, -1), (-1, 0))`` here (``from_pymdp``).
+
+Inference is pymdp's: exact Bayes for one factor, otherwise mean-field fixed-point iteration
+(FPI) log q_f = log prior_f + sum_{m: f in a_deps[m]} E_{q_-f}[log A_m[o_m]], from flat beliefs,
+``num_iter`` sweeps. Likelihood zeros are clipped at float64 machine epsilon inside logs (as
+pymdp), so that mean-field messages stay finite. The EFE of a policy sums, over its K steps,
+G_t = -(utility + state information gain + novelty) with utility = sum_m q(o_m) . C_m, the
+exact information gain H[q(o_m)] - E_q[H[A_m]], and optionally the parameter information gain
+of ``aifjax.learning`` (no discount, as pymdp). Learning, policy posterior and action selection
+are ``aifjax.learning`` and ``aifjax.policy`` applied per modality and factor.
+
+Shapes: F state factors, M modalities, C control factors, S_f, O_m, U_c their sizes, P policies,
+K depth.
+"""
+
+from __future__ import annotations
+
+import itertools
+import string
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.scipy.special import xlogy
+
+from aifjax.learning import dirichlet_mean, info_gain_weights
+from aifjax.types import Array
+
+_TINY = float(np.finfo(np.float64).eps)
+Deps = tuple[tuple[int, ...], ...]
+
+
+@dataclass(frozen=True)
+class Structure:
+    """Sizes and dependencies of a ``DiscreteModel`` (static; holds no arrays)."""
+
+    num_states: tuple[int, ...]  # S_f
+    num_obs: tuple[int, ...]  # O_m
+    num_controls: tuple[int, ...]  # U_c
+    a_deps: Deps  # state factors of each modality
+    b_deps: Deps  # state factors each factor's transition depends on
+    b_controls: Deps  # control factors each factor's transition depends on
+
+
+class DiscreteModel(NamedTuple):
+    """Arrays of a categorical POMDP (tuples over modalities / factors); see the module doc."""
+
+    likelihoods: tuple[Array, ...]  # A_m (O_m, *S[a_deps[m]])
+    transitions: tuple[Array, ...]  # B_f (*U[b_controls[f]], *S[b_deps[f]], S_f), row = from
+    log_c: tuple[Array, ...]  # (O_m,) log preference over outcomes (pymdp's C)
+    initial: tuple[Array, ...]  # (S_f,) D
+
+
+def _deps(given: Sequence[Sequence[int]] | None, n: int, name: str, bound: int) -> Deps:
+    out = tuple((i,) for i in range(n)) if given is None else tuple(tuple(d) for d in given)
+    if len(out) != n or any(not d or min(d) < 0 or max(d) >= bound for d in out):
+        raise ValueError(f"{name} must list {n} non-empty index tuples in [0, {bound}), got {out}")
+    return out
+
+
+def make_discrete_model(
+    likelihoods: Sequence[Array],
+    transitions: Sequence[Array],
+    log_c: Sequence[Array] | None = None,
+    initial: Sequence[Array] | None = None,
+    *,
+    a_deps: Sequence[Sequence[int]] | None = None,
+    b_deps: Sequence[Sequence[int]] | None = None,
+    b_controls: Sequence[Sequence[int]] | None = None,
+) -> tuple[Structure, DiscreteModel]:
+    """Validate and assemble a categorical POMDP; dependencies default to one-to-one.
+
+    log_c defaults to zeros (no preference), initial to flat beliefs.
+
+    Raises:
+      ValueError: naming the field (``likelihoods[m]``, ``transitions[f]``, ...) whose shape or
+        values are wrong.
+    """
+    f_n = len(transitions)
+    b_deps = _deps(b_deps, f_n, "b_deps", f_n)
+    ctrl = _deps(b_controls, f_n, "b_controls", f_n if b_controls is None else 10**9)
+    s = []
+    for f, b in enumerate(transitions):
+        nd = len(ctrl[f]) + len(b_deps[f]) + 1
+        if np.ndim(b) != nd:
+            raise ValueError(
+                f"transitions[{f}] must have {nd} axes (U..., S..., S_f), got shape {np.shape(b)}"
+            )
+        s.append(np.shape(b)[-1])
+    num_states = tuple(s)
+    n_c = max(max(c) for c in ctrl) + 1
+    u = [0] * n_c
+    for f, b in enumerate(transitions):
+        want_s = tuple(num_states[d] for d in b_deps[f])
+        if tuple(np.shape(b)[len(ctrl[f]) : -1]) != want_s:
+            raise ValueError(
+                f"transitions[{f}] state axes must be {want_s} (b_deps {b_deps[f]}),"
+                f" got shape {np.shape(b)}"
+            )
+        for k, c in enumerate(ctrl[f]):
+            if u[c] not in (0, np.shape(b)[k]):
+                raise ValueError(
+                    f"transitions[{f}] gives control factor {c} {np.shape(b)[k]} "
+                    f"actions, another factor {u[c]}"
+                )
+            u[c] = np.shape(b)[k]
+        _check_stochastic(f"transitions[{f}]", b, -1)
+    a_deps = _deps(a_deps, len(likelihoods), "a_deps", f_n)
+    for m, a in enumerate(likelihoods):
+        want = tuple(num_states[d] for d in a_deps[m])
+        if np.ndim(a) != 1 + len(want) or tuple(np.shape(a)[1:]) != want:
+            raise ValueError(
+                f"likelihoods[{m}] must have shape (O_m, *{want}) (a_deps "
+                f"{a_deps[m]}), got shape {np.shape(a)}"
+            )
+        _check_stochastic(f"likelihoods[{m}]", a, 0)
+    num_obs = tuple(int(np.shape(a)[0]) for a in likelihoods)
+    dtype = jnp.asarray(likelihoods[0]).dtype
+    if log_c is None:
+        log_c = [np.zeros(o) for o in num_obs]
+    if initial is None:
+        initial = [np.full(n, 1.0 / n) for n in num_states]
+    for name, xs, sizes in (("log_c", log_c, num_obs), ("initial", initial, num_states)):
+        if len(xs) != len(sizes):
+            raise ValueError(f"{name} must hold {len(sizes)} arrays, got {len(xs)}")
+        for i, (x, n) in enumerate(zip(xs, sizes, strict=True)):
+            if np.shape(x) != (n,):
+                raise ValueError(f"{name}[{i}] must have shape ({n},), got shape {np.shape(x)}")
+    for f, d in enumerate(initial):
+        _check_stochastic(f"initial[{f}]", d, 0)
+    structure = Structure(num_states, num_obs, tuple(u), a_deps, b_deps, ctrl)
+    cast = lambda xs: tuple(jnp.asarray(x, dtype) for x in xs)  # noqa: E731
+    return structure, DiscreteModel(
+        cast(likelihoods), cast(transitions), cast(log_c), cast(initial)
+    )
+
+
+def _check_stochastic(name: str, x: Array, axis: int) -> None:
+    if isinstance(x, jax.core.Tracer):
+        return
+    a = np.asarray(x)
+    if not np.issubdtype(a.dtype, np.floating):
+        raise ValueError(f"{name} must be a floating-point array, got dtype {a.dtype}")
+    atol = 1e-4 if a.dtype == np.float32 else 1e-8
+    if np.any(a < 0) or not np.allclose(a.sum(axis=axis), 1.0, atol=atol, rtol=0):
+        raise ValueError(
+            f"{name} (shape {a.shape}) must be nonnegative and sum to 1 along axis {axis}"
+        )
+
+
+def from_pymdp(A, B, C=None, D=None, A_dependencies=None, B_dependencies=None):
+    """A model from pymdp 1.0 arrays (B_f (S_f, *S[deps], U_f), one control factor per factor)."""
+    trans = [np.moveaxis(np.asarray(b), (0, -1), (-1, 0)) for b in B]
+    return make_discrete_model(
+        [np.asarray(a) for a in A], trans, C, D, a_deps=A_dependencies, b_deps=B_dependencies
+    )
+
+
+def _dot(t: Array, vecs: dict[int, Array]) -> Array:
+    """Contract the axes ``vecs`` keys of ``t`` with the vectors; the others stay, in order."""
+    letters = string.ascii_letters[: t.ndim]
+    ins = ",".join([letters] + [letters[i] for i in vecs])
+    out = "".join(c for i, c in enumerate(letters) if i not in vecs)
+    return jnp.einsum(f"{ins}->{out}", t, *vecs.values())
+
+
+def _log(x: Array) -> Array:
+    return jnp.log(jnp.clip(x, _TINY))
+
+
+def infer_states(
+    st: Structure, model: DiscreteModel, prior: Sequence[Array], obs: Array, num_iter: int = 16
+) -> tuple[Array, ...]:
+    """Posterior q(s_f) of every factor given its prior and one outcome per modality (M,) int."""
+    if np.shape(obs) != (len(st.num_obs),):
+        raise ValueError(f"obs must have shape (M,) = ({len(st.num_obs)},), got {np.shape(obs)}")
+    lls = [_log(a[o]) for a, o in zip(model.likelihoods, obs, strict=True)]
+    log_prior = [_log(p) for p in prior]
+    if len(prior) == 1:
+        return (jax.nn.softmax(sum(lls) + log_prior[0]),)
+
+    def sweep(log_q, _):
+        q = [jax.nn.softmax(x) for x in log_q]
+        msgs = [jnp.zeros_like(x) for x in log_prior]
+        for ll, deps in zip(lls, st.a_deps, strict=True):
+            for k, f in enumerate(deps):
+                others = {j: q[d] for j, d in enumerate(deps) if j != k}
+                msgs[f] = msgs[f] + _dot(ll, others)
+        return [m + lp for m, lp in zip(msgs, log_prior, strict=True)], None
+
+    log_q, _ = jax.lax.scan(sweep, [jnp.zeros_like(x) for x in log_prior], None, length=num_iter)
+    return tuple(jax.nn.softmax(x) for x in log_q)
+
+
+def _transition(st: Structure, b: Array, f: int, action: Array) -> Array:
+    return b[tuple(action[c] for c in st.b_controls[f])]
+
+
+def predict(
+    st: Structure, model: DiscreteModel, qs: Sequence[Array], action: Array
+) -> tuple[Array, ...]:
+    """Next-state marginals sum_s B_f[u](s_deps, s') prod q(s_deps), action (C,) int."""
+    return tuple(
+        _dot(_transition(st, b, f, action), {k: qs[d] for k, d in enumerate(st.b_deps[f])})
+        for f, b in enumerate(model.transitions)
+    )
+
+
+def expected_obs(st: Structure, model: DiscreteModel, qs: Sequence[Array]) -> tuple[Array, ...]:
+    """Predicted outcome distributions q(o_m) (O_m,) under factorised beliefs."""
+    return tuple(
+        _dot(a, {k + 1: qs[d] for k, d in enumerate(deps)})
+        for a, deps in zip(model.likelihoods, st.a_deps, strict=True)
+    )
+
+
+class PolicyTerms(NamedTuple):
+    """EFE terms of a policy summed over its steps; G = -(utility + info_gain + novelty)."""
+
+    utility: Array
+    info_gain: Array
+    novelty: Array
+    g: Array
+
+
+class Learned(NamedTuple):
+    """Dirichlet concentrations being learned; None where a modality / factor is not learned."""
+
+    p_a: tuple[Array | None, ...]  # like likelihoods
+    p_b: tuple[Array | None, ...]  # like transitions
+
+
+def step_terms(
+    st: Structure,
+    model: DiscreteModel,
+    qs: Sequence[Array],
+    action: Array,
+    learned: Learned | None = None,
+) -> tuple[tuple[Array, ...], Array, Array, Array]:
+    """One policy step from beliefs qs: (next beliefs, utility, info gain, novelty)."""
+    nxt = predict(st, model, qs, action)
+    qo = expected_obs(st, model, nxt)
+    util = sum(jnp.dot(o, c) for o, c in zip(qo, model.log_c, strict=True))
+    info = 0.0
+    for o, a, deps in zip(qo, model.likelihoods, st.a_deps, strict=True):
+        h_a = -jnp.sum(xlogy(a, jnp.clip(a, _TINY)), axis=0)
+        info = (
+            info
+            - jnp.sum(xlogy(o, jnp.clip(o, _TINY)))
+            - _dot(h_a, dict(enumerate([nxt[d] for d in deps])))
+        )
+    nov = jnp.zeros((), util.dtype)
+    if learned is not None:
+        for o, p, deps in zip(qo, learned.p_a, st.a_deps, strict=True):
+            if p is not None:
+                w = info_gain_weights(p, 0)
+                nov = nov + o @ _dot(w, {k + 1: nxt[d] for k, d in enumerate(deps)})
+        for f, p in enumerate(learned.p_b):
+            if p is not None:
+                w = info_gain_weights(_transition(st, p, f, action), -1)
+                nov = nov + nxt[f] @ _dot(w, {k: qs[d] for k, d in enumerate(st.b_deps[f])})
+    return nxt, util, info, nov
+
+
+def policy_efe(
+    st: Structure,
+    model: DiscreteModel,
+    qs: Sequence[Array],
+    policy: Array,
+    learned: Learned | None = None,
+    *,
+    use_utility: bool = True,
+    use_info_gain: bool = True,
+) -> PolicyTerms:
+    """EFE terms of one policy (K, C), summed over its K steps (pymdp's compute_neg_efe_policy)."""
+
+    def body(q, a):
+        nxt, u, i, n = step_terms(st, model, q, a, learned)
+        u = u if use_utility else jnp.zeros_like(u)
+        i = i if use_info_gain else jnp.zeros_like(i)
+        return nxt, jnp.stack([u, i, n])
+
+    _, terms = jax.lax.scan(body, tuple(qs), jnp.asarray(policy, jnp.int32))
+    u, i, n = jnp.sum(terms, axis=0)
+    return PolicyTerms(utility=u, info_gain=i, novelty=n, g=-(u + i + n))
+
+
+def all_policies_efe(
+    st: Structure,
+    model: DiscreteModel,
+    qs: Sequence[Array],
+    policies: Array,
+    learned: Learned | None = None,
+    **flags: bool,
+) -> PolicyTerms:
+    """``policy_efe`` of every policy (P, K, C): (P,) leaves."""
+    if np.ndim(policies) != 3 or np.shape(policies)[2] != len(st.num_controls):
+        raise ValueError(
+            f"policies must have shape (P, K, C = {len(st.num_controls)}), got "
+            f"shape {np.shape(policies)}"
+        )
+    return jax.vmap(lambda p: policy_efe(st, model, qs, p, learned, **flags))(
+        jnp.asarray(policies, jnp.int32)
+    )
+
+
+def enumerate_policies(num_controls: Sequence[int], depth: int) -> np.ndarray:
+    """Every (K, C) action sequence, (P, K, C) int32, in pymdp's ``construct_policies`` order."""
+    if depth < 1 or not num_controls or min(num_controls) < 1:
+        raise ValueError(
+            f"depth and every num_controls must be >= 1, got {depth}, {tuple(num_controls)}"
+        )
+    rows = list(itertools.product(*[range(u) for u in list(num_controls) * depth]))
+    return np.asarray(rows, np.int32).reshape(len(rows), depth, len(num_controls))
+
+
+def learned_model(model: DiscreteModel, learned: Learned) -> DiscreteModel:
+    """The model with every learned likelihood / transition replaced by its Dirichlet mean."""
+    a = tuple(
+        x if p is None else dirichlet_mean(p, 0)
+        for x, p in zip(model.likelihoods, learned.p_a, strict=True)
+    )
+    b = tuple(
+        x if p is None else dirichlet_mean(p, -1)
+        for x, p in zip(model.transitions, learned.p_b, strict=True)
+    )
+    return model._replace(likelihoods=a, transitions=b)
+
+
+def learn(
+    st: Structure,
+    learned: Learned,
+    obs: Array,
+    qs: Sequence[Array],
+    prev: Sequence[Array] | None = None,
+    action: Array | None = None,
+    *,
+    lr_a: float | Array = 1.0,
+    lr_b: float | Array = 1.0,
+    forget: float | Array = 1.0,
+) -> Learned:
+    """One Dirichlet step: p_A_m += o_m (x) q(s_deps); p_B_f += [u] (x) q_prev(s_deps) (x) q(s_f).
+
+    ``prev``/``action`` (C,) are the posterior and action of the previous step (None, or an
+    action of -1, at the first step: transitions learn nothing). Old counts are scaled by
+    ``forget`` (omega in (0, 1]) first.
+    """
+    p_a = []
+    for m, p in enumerate(learned.p_a):
+        if p is None:
+            p_a.append(None)
+            continue
+        o = jax.nn.one_hot(obs[m], st.num_obs[m], dtype=p.dtype)
+        counts = _outer([o] + [qs[d] for d in st.a_deps[m]])
+        p_a.append(forget * p + lr_a * counts)
+    p_b = []
+    for f, p in enumerate(learned.p_b):
+        if p is None or prev is None:
+            p_b.append(p)
+            continue
+        hots = [
+            jax.nn.one_hot(action[c], st.num_controls[c], dtype=p.dtype) for c in st.b_controls[f]
+        ]
+        counts = _outer(hots + [prev[d] for d in st.b_deps[f]] + [qs[f]])
+        p_b.append(forget * p + lr_b * counts)
+    return Learned(tuple(p_a), tuple(p_b))
+
+
+def _outer(vs: list[Array]) -> Array:
+    out = vs[0]
+    for v in vs[1:]:
+        out = jnp.multiply.outer(out, v)
+    return out

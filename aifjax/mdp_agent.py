@@ -1,0 +1,147 @@
+"""An active-inference agent for categorical POMDPs (``aifjax.mdp``), with learning.
+
+One step, in pymdp 1.0's order (``pymdp.envs.rollout.infer_and_plan``):
+  1. infer: q(s) from the carried prior and the outcomes (exact or FPI, ``mdp.infer_states``);
+  2. plan: G of every policy under the current parameters, q(pi) = softmax(-gamma G + log E);
+  3. learn: Dirichlet steps of the learned likelihoods (every step) and transitions (from the
+     second step: they need the previous posterior and action), with rate and forgetting;
+  4. act: first-action marginals per control factor, argmax or a draw at precision alpha;
+  5. carry the prior: q(s) predicted through the action by the updated transitions.
+
+Interface as ``aifjax.agent``: ``init(model, learned=None) -> state``;
+``step(key, model, state, obs) -> (state, action, trace)``. The model passed to ``step`` holds
+what is not learned (C, D, fixed A and B); learned parameters travel in the state, so a batch of
+agents shares one model (``in_axes=None``) and learns apart.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from aifjax import mdp
+from aifjax.policy import Selection, policy_posterior, select_actions
+from aifjax.types import Array
+
+
+@dataclass(frozen=True)
+class DiscreteAgentConfig:
+    """Hyperparameters (static). gamma: policy precision; alpha: action precision (stochastic
+    selection); novelty: add the parameter information gain of the learned parameters to G."""
+
+    depth: int = 1
+    gamma: float = 16.0
+    alpha: float = 16.0
+    selection: Selection = "deterministic"
+    num_iter: int = 16
+    use_utility: bool = True
+    use_info_gain: bool = True
+    novelty: bool = False
+    lr_a: float = 1.0
+    lr_b: float = 1.0
+    forget: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.selection not in ("deterministic", "stochastic"):
+            raise ValueError(
+                f"selection must be 'deterministic' or 'stochastic', got {self.selection!r}"
+            )
+        if int(self.depth) < 1 or int(self.num_iter) < 1:
+            raise ValueError(f"depth and num_iter must be >= 1, got {self.depth}, {self.num_iter}")
+        if not 0.0 < float(self.forget) <= 1.0:
+            raise ValueError(f"forget must lie in (0, 1], got {self.forget}")
+
+
+class DiscreteState(NamedTuple):
+    prior: tuple[Array, ...]  # (S_f,) belief before the next outcome
+    posterior: tuple[Array, ...]  # (S_f,) last posterior (for transition learning)
+    action: Array  # (C,) int32 last action, -1 before the first
+    learned: mdp.Learned  # Dirichlet concentrations (None where not learned)
+    step: Array  # () int32
+
+
+class DiscreteTrace(NamedTuple):
+    prior: tuple[Array, ...]
+    posterior: tuple[Array, ...]
+    terms: mdp.PolicyTerms  # (P,) leaves
+    q_pi: Array  # (P,)
+    marginals: tuple[Array, ...]  # (U_c,) first-action marginal of each control factor
+    action: Array  # (C,) int32
+
+
+class DiscreteAgent(NamedTuple):
+    init: Callable[..., DiscreteState]
+    step: Callable[..., tuple[DiscreteState, Array, DiscreteTrace]]
+    policies: np.ndarray  # (P, K, C)
+
+
+def make_discrete_agent(
+    st: mdp.Structure,
+    config: DiscreteAgentConfig = DiscreteAgentConfig(),
+    policies: Array | None = None,
+    log_habit: Array | None = None,
+) -> DiscreteAgent:
+    """Build the agent; ``policies`` default to every (depth, C) sequence, ``log_habit`` (P,)
+    to a flat habit E."""
+    pols = mdp.enumerate_policies(st.num_controls, config.depth) if policies is None else policies
+    pols = np.asarray(pols, np.int32)
+    if pols.ndim != 3 or pols.shape[2] != len(st.num_controls):
+        raise ValueError(
+            f"policies must have shape (P, K, C = {len(st.num_controls)}), got shape {pols.shape}"
+        )
+    if log_habit is not None and np.shape(log_habit) != (pols.shape[0],):
+        raise ValueError(
+            f"log_habit must have shape (P,) = ({pols.shape[0]},), got shape {np.shape(log_habit)}"
+        )
+    flags = {"use_utility": config.use_utility, "use_info_gain": config.use_info_gain}
+
+    def init(model: mdp.DiscreteModel, learned: mdp.Learned | None = None) -> DiscreteState:
+        if learned is None:
+            learned = mdp.Learned((None,) * len(model.likelihoods), (None,) * len(model.initial))
+        return DiscreteState(
+            prior=tuple(model.initial),
+            posterior=tuple(model.initial),
+            action=jnp.full((len(st.num_controls),), -1, jnp.int32),
+            learned=learned,
+            step=jnp.zeros((), jnp.int32),
+        )
+
+    def step(
+        key: Array, model: mdp.DiscreteModel, state: DiscreteState, obs: Array
+    ) -> tuple[DiscreteState, Array, DiscreteTrace]:
+        current = mdp.learned_model(model, state.learned)
+        qs = mdp.infer_states(st, current, state.prior, obs, config.num_iter)
+        novelty = state.learned if config.novelty else None
+        terms = mdp.all_policies_efe(st, current, qs, pols, novelty, **flags)
+        habit = None if log_habit is None else jnp.asarray(log_habit, terms.g.dtype)
+        q_pi = policy_posterior(terms.g, config.gamma, habit)
+        learned = mdp.learn(
+            st,
+            state.learned,
+            obs,
+            qs,
+            state.posterior,
+            state.action,
+            lr_a=config.lr_a,
+            lr_b=config.lr_b,
+            forget=config.forget,
+        )
+        action, marginals = select_actions(
+            key, q_pi, pols, st.num_controls, config.selection, config.alpha
+        )
+        updated = mdp.learned_model(model, learned)
+        new_state = DiscreteState(
+            prior=mdp.predict(st, updated, qs, action),
+            posterior=qs,
+            action=action,
+            learned=learned,
+            step=state.step + 1,
+        )
+        trace = DiscreteTrace(state.prior, qs, terms, q_pi, marginals, action)
+        return new_state, action, trace
+
+    return DiscreteAgent(init=init, step=step, policies=pols)
