@@ -3,7 +3,9 @@
 One step (SPEC 6.3): infer states (log-space Bayes update of the carried prior with the
 observation), plan (expected free energy of every policy: exhaustive to depth K, or each first
 action followed by a greedy continuation to horizon H), act (best policy's first action, or a draw
-from the marginal of q(pi) = softmax(-precision * G)), and carry the prior for the next step
+from the first-action marginal of q(pi) = softmax(-precision * G + log E) at action precision
+alpha, ``aifjax.policy``), optionally learn the transitions (Dirichlet counts from the pair of
+posteriors around the last action, ``aifjax.learning``), and carry the prior for the next step
 (the posterior predicted through the chosen action).
 
 Interface (STYLE): ``init(model) -> state``; ``step(key, model, state, obs) -> (state, action,
@@ -29,6 +31,8 @@ from aifjax.efe import (
     one_step_efe,
 )
 from aifjax.filtering import infer_states
+from aifjax.learning import dirichlet_mean, learn_model_transitions
+from aifjax.policy import action_marginals, policy_posterior
 from aifjax.rollout import RolloutConfig, greedy_efe
 from aifjax.types import Array, EFEComponents, Model
 
@@ -43,7 +47,14 @@ class AgentConfig:
     gamma: discount (step t weighted gamma^t). lam: epistemic weight lambda in G = -(PV + lam EV).
     selection: "deterministic" (first action of the policy of least G; ties to the lowest index)
       or "stochastic" (a draw from the first-action marginal of softmax(-precision * G)).
-    precision: the policy precision of that softmax (also reported in the trace).
+    precision: the policy precision gamma of that softmax (also reported in the trace).
+    alpha: action precision of "stochastic" selection: a draw from softmax(alpha log p(a)) of the
+      first-action marginal p(a) (1.0: the marginal itself).
+    learn_transitions: learn ``transitions`` from the agent's own posteriors: the state then
+      carries Dirichlet counts ``p_b`` (F, A, S, S) (``init(model, p_b)``; default: the model's
+      transitions times ``prior_counts``) and the model's transitions are replaced by their
+      mean each step. lr, forget: learning rate eta and forgetting factor omega
+      (``aifjax.learning.learn_transitions``).
     lagged: the greedy continuation's choice rule (see ``RolloutConfig.lagged``).
     unroll: scan unroll of the greedy rollout (performance only).
     cycle, cycle_from: stop scoring a greedy rollout once its carry repeats (see
@@ -64,6 +75,11 @@ class AgentConfig:
     cycle: int = 0
     cycle_from: int = 0
     contract: Contraction = "dot"
+    alpha: float = 1.0
+    learn_transitions: bool = False
+    lr: float = 1.0
+    forget: float = 1.0
+    prior_counts: float = 1.0
 
     def __post_init__(self) -> None:
         if self.planner not in ("greedy", "exhaustive"):
@@ -78,6 +94,12 @@ class AgentConfig:
             raise ValueError(f"depth must be >= 1, got {self.depth}")
         if not float(self.precision) > 0:
             raise ValueError(f"precision must be > 0, got {self.precision}")
+        if not float(self.alpha) > 0 or not float(self.prior_counts) > 0:
+            raise ValueError(
+                f"alpha and prior_counts must be > 0, got {self.alpha}, {self.prior_counts}"
+            )
+        if not 0.0 < float(self.forget) <= 1.0:
+            raise ValueError(f"forget must lie in (0, 1], got {self.forget}")
         if not float(self.lam) >= 0:
             raise ValueError(f"lam must be >= 0, got {self.lam}")
         self.rollout()  # horizon, gamma, unroll and the cycle check are checked by RolloutConfig
@@ -92,6 +114,10 @@ class AgentConfig:
 class AgentState(NamedTuple):
     prior: Array  # (F, S) belief before the next observation
     step: Array  # () int32 number of steps taken
+    log_habit: Array | None = None  # (P,) log E over the planner's policies; None: flat
+    p_b: Array | None = None  # (F, A, S, S) Dirichlet counts when learning transitions
+    posterior: Array | None = None  # (F, S) last posterior (learning transitions)
+    action: Array | None = None  # () int32 last action, -1 before the first (learning)
 
 
 class AgentTrace(NamedTuple):
@@ -103,12 +129,13 @@ class AgentTrace(NamedTuple):
     one_step: EFEComponents  # (A,) leaves: one-step PV, EV, G of each action
     policies: Array  # (P, K) int32 first actions (greedy: (A, 1)) or action sequences
     policy_efe: EFEComponents  # (P,) leaves: PV, EV, G of each policy (discounted sums)
-    action_probs: Array  # (A,) first-action marginal of softmax(-precision * G)
+    action_probs: Array  # (A,) first-action marginal of q(pi)
     action: Array  # () int32 the chosen joint action
+    q_pi: Array | None = None  # (P,) q(pi) = softmax(-precision * G + log E)
 
 
 class Agent(NamedTuple):
-    init: Callable[[Model], AgentState]
+    init: Callable[..., AgentState]
     step: Callable[[Array, Model, AgentState, Array], tuple[AgentState, Array, AgentTrace]]
 
 
@@ -128,8 +155,22 @@ def make_agent(config: AgentConfig = AgentConfig()) -> Agent:
     rollout = config.rollout()
     score = model_score_fn(config.lam, config.contract)
 
-    def init(model: Model) -> AgentState:
-        return AgentState(prior=model.initial, step=jnp.zeros((), jnp.int32))
+    def init(model: Model, p_b: Array | None = None) -> AgentState:
+        state = AgentState(prior=model.initial, step=jnp.zeros((), jnp.int32))
+        if not config.learn_transitions:
+            return state
+        if p_b is None:
+            p_b = model.transitions * config.prior_counts
+        if np.shape(p_b) != np.shape(model.transitions):
+            raise ValueError(
+                f"p_b must have the shape of transitions (F, A, S, S) = "
+                f"{np.shape(model.transitions)}, got shape {np.shape(p_b)}"
+            )
+        return state._replace(
+            p_b=jnp.asarray(p_b, model.transitions.dtype),
+            posterior=model.initial,
+            action=jnp.full((), -1, jnp.int32),
+        )
 
     def plan(
         model: Model, belief: Array, weights: Array, first: tuple[EFEComponents, Array]
@@ -155,20 +196,34 @@ def make_agent(config: AgentConfig = AgentConfig()) -> Agent:
         key: Array, model: Model, state: AgentState, obs: Array
     ) -> tuple[AgentState, Array, AgentTrace]:
         n_act = model.transitions.shape[1]
+        if config.learn_transitions:
+            model = model._replace(transitions=dirichlet_mean(state.p_b, -1))
         posterior = infer_states(model, state.prior, obs)
         weights = jnp.ones(model.transitions.shape[:1], posterior.dtype)
         one, predicted = one_step_efe(model, posterior, weights, config.lam, config.contract)
         pols, comps = plan(model, posterior, weights, (one, predicted))
-        q_pi = jax.nn.softmax(-config.precision * comps.g)
+        q_pi = policy_posterior(comps.g, config.precision, state.log_habit)
         firsts = jnp.asarray(pols[:, 0])
-        onehot = firsts[:, None] == jnp.arange(n_act, dtype=jnp.int32)[None, :]  # (P, A)
-        probs = jnp.sum(jnp.where(onehot, q_pi[:, None], 0.0), axis=0)
+        (probs,) = action_marginals(q_pi, pols, n_act)
         if config.selection == "deterministic":
             action = firsts[jnp.argmin(comps.g)]
         else:
-            action = jax.random.categorical(key, jnp.log(probs)).astype(jnp.int32)
+            logits = config.alpha * jnp.log(probs)
+            action = jax.random.categorical(key, logits).astype(jnp.int32)
         action = action.astype(jnp.int32)
-        new_state = AgentState(prior=_select(predicted, action), step=state.step + 1)
+        new_state = state._replace(prior=_select(predicted, action), step=state.step + 1)
+        if config.learn_transitions:
+            p_b = learn_model_transitions(
+                state.p_b,
+                state.posterior,
+                posterior,
+                state.action,
+                lr=config.lr,
+                forget=config.forget,
+            )
+            # the prior moves through the updated transitions (as pymdp's rollout does)
+            prior = jnp.einsum("fs,fst->ft", posterior, dirichlet_mean(p_b, -1)[:, action])
+            new_state = new_state._replace(prior=prior, p_b=p_b, posterior=posterior, action=action)
         trace = AgentTrace(
             prior=state.prior,
             posterior=posterior,
@@ -178,6 +233,7 @@ def make_agent(config: AgentConfig = AgentConfig()) -> Agent:
             policy_efe=comps,
             action_probs=probs,
             action=action,
+            q_pi=q_pi,
         )
         return new_state, action, trace
 

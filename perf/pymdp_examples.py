@@ -36,18 +36,24 @@ class Example:
     steps: int
 
 
+def _renorm(x) -> np.ndarray:
+    # pymdp's envs build float32 arrays; float64 copies renormalised sum to 1 at float64 precision
+    x = np.asarray(x, np.float64)
+    return x / x.sum(axis=0, keepdims=True)
+
+
 def tmaze(steps: int = 12) -> Example:
     """T-maze, reward +3 / punishment -3, depth-2 policies, learning the likelihoods."""
     from pymdp.envs import TMaze
 
     env = TMaze(cue_validity=0.95, reward_condition=1)
-    A = [np.asarray(a, np.float32) for a in env.A]
+    A = [_renorm(a) for a in env.A]
     C = [np.zeros(A[0].shape[0]), np.array([0.0, 3.0, -3.0]), np.zeros(A[2].shape[0])]
     pA = [a * 4.0 + 0.25 for a in A]  # pymdp 1.0 learns every modality or none
     return Example(
         "tmaze",
         A,
-        [np.asarray(b) for b in env.B],
+        [_renorm(b) for b in env.B],
         C,
         [np.asarray(d) for d in env.D],
         env.A_dependencies,
@@ -64,10 +70,10 @@ def grid_world(steps: int = 16) -> Example:
     from pymdp.envs import GridWorld
 
     env = GridWorld(shape=(3, 3), initial_position=(0, 0))
-    A = [np.asarray(a, np.float32) for a in env.A]
+    A = [_renorm(a) for a in env.A]
     c = np.zeros(A[0].shape[0])
     c[-1] = 2.0
-    B = [np.asarray(b, np.float32) for b in env.B]
+    B = [_renorm(b) for b in env.B]
     pB = [np.ones_like(B[0]) * 0.5 + B[0] * 0.5]
     config = DiscreteAgentConfig(depth=1, novelty=True, lr_b=1.0)
     return Example(
@@ -126,10 +132,10 @@ def run_aifjax(ex: Example, seed: int = 0) -> dict:
 
 def _learned(ex: Example) -> mdp.Learned:
     p_a = tuple(
-        None if p is None else jnp.asarray(p, jnp.float32) for p in (ex.pA or [None] * len(ex.A))
+        None if p is None else jnp.asarray(p) for p in (ex.pA or [None] * len(ex.A))
     )
     p_b = tuple(
-        None if p is None else jnp.asarray(_moved(p), jnp.float32)
+        None if p is None else jnp.asarray(_moved(p))
         for p in (ex.pB or [None] * len(ex.B))
     )
     return mdp.Learned(p_a, p_b)
@@ -215,4 +221,6 @@ def max_differences(ours: dict, theirs: dict) -> dict[str, float]:
 
 def compare(example: Example, seed: int = 0) -> dict[str, float]:
     ours = run_aifjax(example, seed)
-    return max_differences(ours, run_pymdp(example, ours))
+    with jax.numpy_rank_promotion("allow"):  # pymdp broadcasts implicitly
+        theirs = run_pymdp(example, ours)
+    return max_differences(ours, theirs)
