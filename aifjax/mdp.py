@@ -186,8 +186,13 @@ def infer_states(
         raise ValueError(f"obs must have shape (M,) = ({len(st.num_obs)},), got {np.shape(obs)}")
     lls = [_log(a[o]) for a, o in zip(model.likelihoods, obs, strict=True)]
     log_prior = [_log(p) for p in prior]
-    if len(prior) == 1:
-        return (jax.nn.softmax(sum(lls) + log_prior[0]),)
+    if len(prior) == 1 or all(len(d) == 1 for d in st.a_deps):
+        # every modality sees one factor: the messages do not depend on q, so FPI's first sweep
+        # is its fixed point (pymdp iterates regardless, to the same result)
+        msgs = [jnp.zeros_like(x) for x in log_prior]
+        for ll, (f,) in zip(lls, st.a_deps, strict=True):
+            msgs[f] = msgs[f] + ll
+        return tuple(jax.nn.softmax(m + lp) for m, lp in zip(msgs, log_prior, strict=True))
 
     def sweep(log_q, _):
         q = [jax.nn.softmax(x) for x in log_q]
@@ -284,14 +289,14 @@ def policy_efe(
 ) -> PolicyTerms:
     """EFE terms of one policy (K, C), summed over its K steps (pymdp's compute_neg_efe_policy)."""
 
-    def body(q, a):
-        nxt, u, i, n = step_terms(st, model, q, a, learned)
+    # K is small and static: an unrolled loop lets XLA fuse the steps (a scan would not)
+    q, total = tuple(qs), None
+    for a in jnp.asarray(policy, jnp.int32):
+        q, u, i, n = step_terms(st, model, q, a, learned)
         u = u if use_utility else jnp.zeros_like(u)
         i = i if use_info_gain else jnp.zeros_like(i)
-        return nxt, jnp.stack([u, i, n])
-
-    _, terms = jax.lax.scan(body, tuple(qs), jnp.asarray(policy, jnp.int32))
-    u, i, n = jnp.sum(terms, axis=0)
+        total = jnp.stack([u, i, n]) if total is None else total + jnp.stack([u, i, n])
+    u, i, n = total
     return PolicyTerms(utility=u, info_gain=i, novelty=n, g=-(u + i + n))
 
 

@@ -21,6 +21,9 @@ actions, a greedy rollout of H = 500 with gamma = 0.99 for each first action, fl
   ``infer_policies`` + ``sample_action``), at batch 1 and 400. Both return what pymdp's step
   returns (the action and every policy's EFE; aifjax also the carried prior);
   ``..._full_trace`` times aifjax returning its whole ``AgentTrace``.
+- ``learning_step``: the full categorical agent step with Dirichlet learning of the likelihoods
+  and transitions, aifjax (``aifjax.mdp_agent``) vs pymdp 1.0, at batch 1 and 1,024
+  (``perf.efe_learning``).
 
 Ratios against the baselines come from the one run (``TARGETS``).
 """
@@ -34,6 +37,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from perf.efe_learning import learning_cases
 from perf.timing import machine_info, time_jax, time_numpy
 
 HORIZON = 500
@@ -46,6 +50,8 @@ TARGETS = (
     ("categorical_step_depth1", "pymdp", 400, 3.0),
     ("categorical_step_depth3", "pymdp", 1, 3.0),
     ("categorical_step_depth3", "pymdp", 400, 3.0),
+    ("learning_step", "pymdp", 1, 1.0),
+    ("learning_step", "pymdp", 1024, 1.0),
 )
 
 
@@ -318,6 +324,7 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
     us = time_numpy(numpy_reference_decision, (nm, prior, *one, h), np_repeats)
     add("numpy", "aif_reference", 1, us)
     _categorical_cases(model, pymdp_batches, repeats, rng, quick, add, log)
+    learning_cases((1, 2) if quick else (1, 1024), repeats, _have_pymdp(log), add)
 
     ratios = compute_ratios(cases)
     numpy_us = next(c for c in cases if c["impl"] == "numpy")["us_per_decision"]
@@ -346,17 +353,20 @@ def _steps_scored(model, prior, obs, horizon: int):
     return R.rollout(model, post, prior, weights, horizon).scored
 
 
+def _have_pymdp(log) -> bool:
+    try:
+        import pymdp  # noqa: F401
+    except ImportError:
+        log("pymdp not installed: skipping the comparisons with pymdp")
+        return False
+    return True
+
+
 def _categorical_cases(model, batches, repeats, rng, quick, add, log) -> None:
     import jax
     import jax.numpy as jnp
 
-    try:
-        import pymdp  # noqa: F401
-    except ImportError:
-        log("pymdp not installed: skipping the categorical comparison")
-        have_pymdp = False
-    else:
-        have_pymdp = True
+    have_pymdp = _have_pymdp(log)
     for depth in (1, 3):
         name = f"categorical_step_depth{depth}"
         for batch in batches:

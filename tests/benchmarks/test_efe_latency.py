@@ -1,5 +1,5 @@
-"""benchmarks.efe_latency: the quick run writes the documented JSON, pinned for the run only
-(not timing assertions)."""
+"""benchmarks.efe_latency: the quick run writes the documented JSON (the learning step
+included), pinned for the run only (not timing assertions)."""
 
 import json
 import os
@@ -35,6 +35,9 @@ def test_quick_run__writes_the_documented_json(tmp_path):
     # quick mode runs batches 1 and 2: the batch-1 ratios are computed
     ratios = {(r["name"], r["baseline"], r["batch"]): r for r in result["ratios"]}
     assert ("categorical_step_depth3", "pymdp", 1) in ratios
+    # the full agent step with learning of A and B, against pymdp's
+    assert {("aifjax", "learning_step"), ("pymdp", "learning_step")} <= names
+    assert ("learning_step", "pymdp", 1) in ratios
     r = ratios[("aif_reference", "numpy", 1)]
     by = {(c["impl"], c["name"], c["batch"]): c for c in result["cases"]}
     want = (
