@@ -104,8 +104,8 @@ class NetworkWiring:
         self, seed: int, summary: RunSummary | RunFailure, logged: dict[str, np.ndarray]
     ) -> tuple[dict[str, float], dict[str, np.ndarray]]:
         """(per-run metrics, tick columns): RESCO's trip metrics, switches summed over lights
-        (changes of the green shown between decisions), the paper-style idle and CO2 summed over
-        the lights' lanes, the number of lights and of decisions."""
+        (changes of the green shown, as the bridge counts them), the paper-style idle and CO2
+        summed over the lights' lanes, the number of lights and of observations."""
         ticks: dict[str, np.ndarray] = {}
         for key, arr in logged.items():
             ticks.update(columns(key, arr))
@@ -114,12 +114,20 @@ class NetworkWiring:
         if summary.failed or not n:
             return metrics, ticks
         metrics = {k: float(summary.truth[k]) for k in TRIP_METRICS if k in summary.truth}
-        phase = logged["phase"]  # (T, L)
         metrics.update(
-            switches=int(np.count_nonzero(np.diff(phase, axis=0))),
+            switches=int(summary.truth.get("switches", _switches(logged["phase"]))),
             cum_idle=float(logged["idle"].sum()),
             cum_co2=float(logged["co2"].sum()),
             n_lights=self.lights,
             n_ticks=n,
         )
         return metrics, ticks
+
+
+def _switches(phase: np.ndarray) -> int:
+    """Changes of the green shown (T, L) between observations, ignoring -1 (not a green)."""
+    count = 0
+    for column in phase.T:
+        greens = column[column >= 0]
+        count += int(np.count_nonzero(np.diff(greens)))
+    return count

@@ -135,9 +135,12 @@ def scenario_hash(scenario: Scenario, max_time: float) -> str:
     if isinstance(scenario.network, NetworkFiles):
         paths = (scenario.network.net_file, *scenario.network.route_files)
         files = [hashlib.sha256(Path(p).read_bytes()).hexdigest() for p in paths]
+    disturbances = asdict(scenario.disturbances)
+    if disturbances.get("noise", True):  # the default: keys as before the field existed
+        disturbances.pop("noise", None)
     return config_hash(
         scenario.content_hash(),
-        asdict(scenario.disturbances),
+        disturbances,
         asdict(scenario.simulation),
         sumo_version(),
         files,
