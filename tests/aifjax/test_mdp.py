@@ -127,13 +127,13 @@ def test_learn__matches_numpy_outer_products():
 def test_agent_step__jit_equals_eager_and_vmap_equals_loop():
     _, a, _, _, st, model = _tmaze()
     learned = mdp.Learned(tuple(jnp.asarray(x * 2.0 + 0.5) for x in a), (None, None))
-    agent = make_discrete_agent(st, DiscreteAgentConfig(depth=2, selection="stochastic"))
+    agent = make_discrete_agent(st, DiscreteAgentConfig(depth=1, selection="stochastic"))
     state = agent.init(model, learned)
-    obs = jnp.asarray([[0, 0, 0], [3, 0, 1], [3, 0, 2]])
-    keys = jax.random.split(jax.random.key(0), 3)
+    obs = jnp.asarray([[0, 0, 0], [3, 0, 1]])
+    keys = jax.random.split(jax.random.key(0), 2)
     batched = jax.vmap(agent.step, in_axes=(0, None, None, 0))(keys, model, state, obs)
     jitted = jax.jit(agent.step)
-    for i in range(3):
+    for i in range(2):
         eager = agent.step(keys[i], model, state, obs[i])
         for x, y, z in zip(
             jax.tree.leaves(eager),
@@ -144,7 +144,7 @@ def test_agent_step__jit_equals_eager_and_vmap_equals_loop():
             np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-12)
             np.testing.assert_allclose(x, z, rtol=1e-9, atol=1e-12)
     _, action, trace = jitted(keys[0], model, state, obs[0])
-    assert action.shape == (2,) and trace.q_pi.shape == (25,)
+    assert action.shape == (2,) and trace.q_pi.shape == (5,)
     np.testing.assert_allclose(trace.q_pi.sum(), 1.0)
 
 

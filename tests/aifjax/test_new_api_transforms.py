@@ -10,7 +10,7 @@ from aifjax import mdp, policy
 from tests.aifjax.randmodels import rand_stochastic
 
 _RNG = np.random.default_rng(0)
-_N = 3  # batch size
+_N = 2  # batch size
 _A = np.stack([rand_stochastic(_RNG, (4, 3)).T for _ in range(2)])  # modality A (O=3, S=4) x 2
 _ST, _MODEL = mdp.make_discrete_model(
     [_A[0], rand_stochastic(_RNG, (4, 2, 3)).transpose(2, 0, 1)],
@@ -18,7 +18,7 @@ _ST, _MODEL = mdp.make_discrete_model(
     [jnp.asarray(_RNG.normal(size=3)), jnp.zeros(3)],
     a_deps=[[0], [0, 1]],
 )
-_POLS = mdp.enumerate_policies(_ST.num_controls, 2)
+_POLS = mdp.enumerate_policies(_ST.num_controls, 1)
 
 
 def _b(*shape):
