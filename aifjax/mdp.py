@@ -16,6 +16,14 @@ exact information gain H[q(o_m)] - E_q[H[A_m]], and optionally the parameter inf
 of ``aifjax.learning`` (no discount, as pymdp). Learning, policy posterior and action selection
 are ``aifjax.learning`` and ``aifjax.policy`` applied per modality and factor.
 
+A modality may instead be Gaussian (a ``GaussianObs`` of one factor, means (S_f, O)): its
+log-likelihood is the Gaussian density, its preference a per-state log preference (S_f,) (e.g.
+``aifjax.gaussian_log_preference``), its information gain the pairwise-KL estimate of
+``aifjax.epistemic``, and it learns by the NIW update (``Learned.p_a[m]`` an ``NIW``); outcomes
+are then passed as a tuple, one entry per modality (an int index or an (O,) vector).
+(Over 400 lines: the model, its inference, planning and learning share the dependency
+bookkeeping.)
+
 Shapes: F state factors, M modalities, C control factors, S_f, O_m, U_c their sizes, P policies,
 K depth.
 """
@@ -33,8 +41,10 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.special import xlogy
 
-from aifjax.learning import dirichlet_mean, info_gain_weights
-from aifjax.types import Array
+from aifjax.epistemic import gaussian_mi_table, kernel_mixture_mi
+from aifjax.learning import NIW, dirichlet_mean, info_gain_weights, learn_gaussian, niw_expected_obs
+from aifjax.observation import mvn_log_pdf
+from aifjax.types import Array, GaussianObs
 
 _TINY = float(np.finfo(np.float64).eps)
 Deps = tuple[tuple[int, ...], ...]
@@ -118,19 +128,30 @@ def make_discrete_model(
     a_deps = _deps(a_deps, len(likelihoods), "a_deps", f_n)
     for m, a in enumerate(likelihoods):
         want = tuple(num_states[d] for d in a_deps[m])
+        if isinstance(a, GaussianObs):
+            if len(want) != 1 or np.shape(a.means)[0] != want[0]:
+                raise ValueError(
+                    f"likelihoods[{m}] (Gaussian) must depend on one factor and have means "
+                    f"(S_f, O), got a_deps {a_deps[m]} and means {np.shape(a.means)}"
+                )
+            continue
         if np.ndim(a) != 1 + len(want) or tuple(np.shape(a)[1:]) != want:
             raise ValueError(
                 f"likelihoods[{m}] must have shape (O_m, *{want}) (a_deps "
                 f"{a_deps[m]}), got shape {np.shape(a)}"
             )
         _check_stochastic(f"likelihoods[{m}]", a, 0)
-    num_obs = tuple(int(np.shape(a)[0]) for a in likelihoods)
-    dtype = jnp.asarray(likelihoods[0]).dtype
+    num_obs = tuple(int(np.shape(_first(a))[-1 if _gauss(a) else 0]) for a in likelihoods)
+    dtype = jnp.asarray(_first(likelihoods[0])).dtype
+    # a Gaussian modality's preference is per state of its factor (e.g. gaussian_log_preference)
+    pref_sizes = [
+        num_states[a_deps[m][0]] if _gauss(a) else num_obs[m] for m, a in enumerate(likelihoods)
+    ]
     if log_c is None:
-        log_c = [np.zeros(o) for o in num_obs]
+        log_c = [np.zeros(o) for o in pref_sizes]
     if initial is None:
         initial = [np.full(n, 1.0 / n) for n in num_states]
-    for name, xs, sizes in (("log_c", log_c, num_obs), ("initial", initial, num_states)):
+    for name, xs, sizes in (("log_c", log_c, pref_sizes), ("initial", initial, num_states)):
         if len(xs) != len(sizes):
             raise ValueError(f"{name} must hold {len(sizes)} arrays, got {len(xs)}")
         for i, (x, n) in enumerate(zip(xs, sizes, strict=True)):
@@ -141,7 +162,10 @@ def make_discrete_model(
     structure = Structure(num_states, num_obs, tuple(u), a_deps, b_deps, ctrl)
     cast = lambda xs: tuple(jnp.asarray(x, dtype) for x in xs)  # noqa: E731
     return structure, DiscreteModel(
-        cast(likelihoods), cast(transitions), cast(log_c), cast(initial)
+        tuple(a if _gauss(a) else jnp.asarray(a, dtype) for a in likelihoods),
+        cast(transitions),
+        cast(log_c),
+        cast(initial),
     )
 
 
@@ -174,6 +198,20 @@ def _dot(t: Array, vecs: dict[int, Array]) -> Array:
     return jnp.einsum(f"{ins}->{out}", t, *vecs.values())
 
 
+def _gauss(a: object) -> bool:
+    return isinstance(a, GaussianObs)
+
+
+def _first(a: Array | GaussianObs) -> Array:
+    return a.means if _gauss(a) else a
+
+
+def _modality_log_lik(a: Array | GaussianObs, o: Array) -> Array:
+    if _gauss(a):
+        return mvn_log_pdf(a, jnp.asarray(o, a.means.dtype))
+    return _log(a[o])
+
+
 def _log(x: Array) -> Array:
     return jnp.log(jnp.clip(x, _TINY))
 
@@ -182,9 +220,9 @@ def infer_states(
     st: Structure, model: DiscreteModel, prior: Sequence[Array], obs: Array, num_iter: int = 16
 ) -> tuple[Array, ...]:
     """Posterior q(s_f) of every factor given its prior and one outcome per modality (M,) int."""
-    if np.shape(obs) != (len(st.num_obs),):
+    if len(obs) != len(st.num_obs) or (not isinstance(obs, (list, tuple)) and np.ndim(obs) != 1):
         raise ValueError(f"obs must have shape (M,) = ({len(st.num_obs)},), got {np.shape(obs)}")
-    lls = [_log(a[o]) for a, o in zip(model.likelihoods, obs, strict=True)]
+    lls = [_modality_log_lik(a, o) for a, o in zip(model.likelihoods, obs, strict=True)]
     log_prior = [_log(p) for p in prior]
     if len(prior) == 1 or all(len(d) == 1 for d in st.a_deps):
         # every modality sees one factor: the messages do not depend on q, so FPI's first sweep
@@ -222,9 +260,11 @@ def predict(
 
 
 def expected_obs(st: Structure, model: DiscreteModel, qs: Sequence[Array]) -> tuple[Array, ...]:
-    """Predicted outcome distributions q(o_m) (O_m,) under factorised beliefs."""
+    """Predicted outcome distributions q(o_m) (O_m,) under factorised beliefs (Gaussian: mean)."""
     return tuple(
-        _dot(a, {k + 1: qs[d] for k, d in enumerate(deps)})
+        a.means.T @ qs[deps[0]]  # a Gaussian modality: the predicted mean (O,)
+        if _gauss(a)
+        else _dot(a, {k + 1: qs[d] for k, d in enumerate(deps)})
         for a, deps in zip(model.likelihoods, st.a_deps, strict=True)
     )
 
@@ -239,9 +279,9 @@ class PolicyTerms(NamedTuple):
 
 
 class Learned(NamedTuple):
-    """Dirichlet concentrations being learned; None where a modality / factor is not learned."""
+    """Parameters being learned; None where a modality / factor is not learned."""
 
-    p_a: tuple[Array | None, ...]  # like likelihoods
+    p_a: tuple[Array | NIW | None, ...]  # Dirichlet like likelihoods; NIW for a Gaussian one
     p_b: tuple[Array | None, ...]  # like transitions
 
 
@@ -255,9 +295,13 @@ def step_terms(
     """One policy step from beliefs qs: (next beliefs, utility, info gain, novelty)."""
     nxt = predict(st, model, qs, action)
     qo = expected_obs(st, model, nxt)
-    util = sum(jnp.dot(o, c) for o, c in zip(qo, model.log_c, strict=True))
-    info = 0.0
-    for o, a, deps in zip(qo, model.likelihoods, st.a_deps, strict=True):
+    util, info = 0.0, 0.0
+    for o, a, c, deps in zip(qo, model.likelihoods, model.log_c, st.a_deps, strict=True):
+        if _gauss(a):  # utility per state, the pairwise-KL estimate of the information gain
+            util = util + jnp.dot(nxt[deps[0]], c)
+            info = info + kernel_mixture_mi(nxt[deps[0]], gaussian_mi_table(a).kernel)
+            continue
+        util = util + jnp.dot(o, c)
         h_a = -jnp.sum(xlogy(a, jnp.clip(a, _TINY)), axis=0)
         info = (
             info
@@ -267,7 +311,7 @@ def step_terms(
     nov = jnp.zeros((), util.dtype)
     if learned is not None:
         for o, p, deps in zip(qo, learned.p_a, st.a_deps, strict=True):
-            if p is not None:
+            if p is not None and not isinstance(p, NIW):  # NIW novelty: not modelled
                 w = info_gain_weights(p, 0)
                 nov = nov + o @ _dot(w, {k + 1: nxt[d] for k, d in enumerate(deps)})
         for f, p in enumerate(learned.p_b):
@@ -332,7 +376,7 @@ def enumerate_policies(num_controls: Sequence[int], depth: int) -> np.ndarray:
 def learned_model(model: DiscreteModel, learned: Learned) -> DiscreteModel:
     """The model with every learned likelihood / transition replaced by its Dirichlet mean."""
     a = tuple(
-        x if p is None else dirichlet_mean(p, 0)
+        x if p is None else niw_expected_obs(p) if isinstance(p, NIW) else dirichlet_mean(p, 0)
         for x, p in zip(model.likelihoods, learned.p_a, strict=True)
     )
     b = tuple(
@@ -364,6 +408,10 @@ def learn(
     for m, p in enumerate(learned.p_a):
         if p is None:
             p_a.append(None)
+            continue
+        if isinstance(p, NIW):
+            q = qs[st.a_deps[m][0]]
+            p_a.append(learn_gaussian(p, obs[m], q, lr=lr_a, forget=forget))
             continue
         o = jax.nn.one_hot(obs[m], st.num_obs[m], dtype=p.dtype)
         counts = _outer([o] + [qs[d] for d in st.a_deps[m]])
