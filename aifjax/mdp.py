@@ -31,7 +31,6 @@ K depth.
 from __future__ import annotations
 
 import itertools
-import string
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -192,10 +191,13 @@ def from_pymdp(A, B, C=None, D=None, A_dependencies=None, B_dependencies=None):
 
 def _dot(t: Array, vecs: dict[int, Array]) -> Array:
     """Contract the axes ``vecs`` keys of ``t`` with the vectors; the others stay, in order."""
-    letters = string.ascii_letters[: t.ndim]
-    ins = ",".join([letters] + [letters[i] for i in vecs])
-    out = "".join(c for i, c in enumerate(letters) if i not in vecs)
-    return jnp.einsum(f"{ins}->{out}", t, *vecs.values())
+    # a broadcast product and a sum, not a dot: these tensors are tiny, and XLA fuses the
+    # reduction with the element-wise work around it (fewer kernels per step on CPU)
+    for i, v in vecs.items():
+        shape = [1] * t.ndim
+        shape[i] = v.shape[0]
+        t = t * v.reshape(shape)
+    return jnp.sum(t, axis=tuple(vecs)) if vecs else t
 
 
 def _gauss(a: object) -> bool:
