@@ -59,6 +59,9 @@ class Structure:
     a_deps: Deps  # state factors of each modality
     b_deps: Deps  # state factors each factor's transition depends on
     b_controls: Deps  # control factors each factor's transition depends on
+    # lowering of the small contractions (performance only, as ``aifjax.efe.Contraction``):
+    # "fused" for unbatched calls on CPU, "dot" once vmapped over many agents
+    contract: str = "fused"
 
 
 class DiscreteModel(NamedTuple):
@@ -86,10 +89,12 @@ def make_discrete_model(
     a_deps: Sequence[Sequence[int]] | None = None,
     b_deps: Sequence[Sequence[int]] | None = None,
     b_controls: Sequence[Sequence[int]] | None = None,
+    contract: str = "fused",
 ) -> tuple[Structure, DiscreteModel]:
     """Validate and assemble a categorical POMDP; dependencies default to one-to-one.
 
-    log_c defaults to zeros (no preference), initial to flat beliefs.
+    log_c defaults to zeros (no preference), initial to flat beliefs. ``contract``: see
+    ``Structure.contract`` (performance only).
 
     Raises:
       ValueError: naming the field (``likelihoods[m]``, ``transitions[f]``, ...) whose shape or
@@ -158,7 +163,9 @@ def make_discrete_model(
                 raise ValueError(f"{name}[{i}] must have shape ({n},), got shape {np.shape(x)}")
     for f, d in enumerate(initial):
         _check_stochastic(f"initial[{f}]", d, 0)
-    structure = Structure(num_states, num_obs, tuple(u), a_deps, b_deps, ctrl)
+    if contract not in ("fused", "dot"):
+        raise ValueError(f"contract must be 'fused' or 'dot', got {contract!r}")
+    structure = Structure(num_states, num_obs, tuple(u), a_deps, b_deps, ctrl, contract)
     cast = lambda xs: tuple(jnp.asarray(x, dtype) for x in xs)  # noqa: E731
     return structure, DiscreteModel(
         tuple(a if _gauss(a) else jnp.asarray(a, dtype) for a in likelihoods),
@@ -189,8 +196,13 @@ def from_pymdp(A, B, C=None, D=None, A_dependencies=None, B_dependencies=None):
     )
 
 
-def _dot(t: Array, vecs: dict[int, Array]) -> Array:
+def _dot(t: Array, vecs: dict[int, Array], how: str = "fused") -> Array:
     """Contract the axes ``vecs`` keys of ``t`` with the vectors; the others stay, in order."""
+    if how == "dot":
+        letters = "abcdefghijklmnopqrstuvwxyz"[: t.ndim]
+        ins = ",".join([letters] + [letters[i] for i in vecs])
+        out = "".join(c for i, c in enumerate(letters) if i not in vecs)
+        return jnp.einsum(f"{ins}->{out}", t, *vecs.values())
     # a broadcast product and a sum, not a dot: these tensors are tiny, and XLA fuses the
     # reduction with the element-wise work around it (fewer kernels per step on CPU)
     for i, v in vecs.items():
@@ -240,7 +252,7 @@ def infer_states(
         for ll, deps in zip(lls, st.a_deps, strict=True):
             for k, f in enumerate(deps):
                 others = {j: q[d] for j, d in enumerate(deps) if j != k}
-                msgs[f] = msgs[f] + _dot(ll, others)
+                msgs[f] = msgs[f] + _dot(ll, others, st.contract)
         return [m + lp for m, lp in zip(msgs, log_prior, strict=True)], None
 
     log_q, _ = jax.lax.scan(sweep, [jnp.zeros_like(x) for x in log_prior], None, length=num_iter)
@@ -256,7 +268,11 @@ def predict(
 ) -> tuple[Array, ...]:
     """Next-state marginals sum_s B_f[u](s_deps, s') prod q(s_deps), action (C,) int."""
     return tuple(
-        _dot(_transition(st, b, f, action), {k: qs[d] for k, d in enumerate(st.b_deps[f])})
+        _dot(
+            _transition(st, b, f, action),
+            {k: qs[d] for k, d in enumerate(st.b_deps[f])},
+            st.contract,
+        )
         for f, b in enumerate(model.transitions)
     )
 
@@ -266,7 +282,7 @@ def expected_obs(st: Structure, model: DiscreteModel, qs: Sequence[Array]) -> tu
     return tuple(
         a.means.T @ qs[deps[0]]  # a Gaussian modality: the predicted mean (O,)
         if _gauss(a)
-        else _dot(a, {k + 1: qs[d] for k, d in enumerate(deps)})
+        else _dot(a, {k + 1: qs[d] for k, d in enumerate(deps)}, st.contract)
         for a, deps in zip(model.likelihoods, st.a_deps, strict=True)
     )
 
@@ -308,18 +324,20 @@ def step_terms(
         info = (
             info
             - jnp.sum(xlogy(o, jnp.clip(o, _TINY)))
-            - _dot(h_a, dict(enumerate([nxt[d] for d in deps])))
+            - _dot(h_a, dict(enumerate([nxt[d] for d in deps])), st.contract)
         )
     nov = jnp.zeros((), util.dtype)
     if learned is not None:
         for o, p, deps in zip(qo, learned.p_a, st.a_deps, strict=True):
             if p is not None and not isinstance(p, NIW):  # NIW novelty: not modelled
                 w = info_gain_weights(p, 0)
-                nov = nov + o @ _dot(w, {k + 1: nxt[d] for k, d in enumerate(deps)})
+                nov = nov + o @ _dot(w, {k + 1: nxt[d] for k, d in enumerate(deps)}, st.contract)
         for f, p in enumerate(learned.p_b):
             if p is not None:
                 w = info_gain_weights(_transition(st, p, f, action), -1)
-                nov = nov + nxt[f] @ _dot(w, {k: qs[d] for k, d in enumerate(st.b_deps[f])})
+                nov = nov + nxt[f] @ _dot(
+                    w, {k: qs[d] for k, d in enumerate(st.b_deps[f])}, st.contract
+                )
     return nxt, util, info, nov
 
 

@@ -11,6 +11,7 @@ factor), each of the batch's agents learning its own parameters: aifjax's ``mdp_
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any
 
@@ -38,6 +39,8 @@ def aifjax_learning(batch: int):
 
     a, b, c, d = _arrays()
     st, model = mdp.from_pymdp(a, b, c, d)
+    # fewer kernels per step for one unbatched call; matmul kernels once batched
+    st = dataclasses.replace(st, contract="fused" if batch == 1 else "dot")
     learned = mdp.Learned(
         tuple(jnp.asarray(x * 4.0) for x in model.likelihoods),
         tuple(jnp.asarray(x * 4.0) for x in model.transitions),
