@@ -102,3 +102,17 @@ def test_dtypes__are_kept(dtype):
     assert L.learn_transitions(p, q, q, 0, lr=0.5, forget=0.9).dtype == dtype
     assert L.transition_novelty(p[0], q, q).dtype == dtype
     assert policy.policy_posterior(jnp.zeros(4, dtype), 2.0).dtype == dtype
+
+
+def test_contract__dot_and_fused_agree():
+    import dataclasses
+
+    dot = dataclasses.replace(_ST, contract="dot")
+    qs = (jnp.full((4,), 0.25), jnp.asarray([0.3, 0.7]))
+    a = mdp.all_policies_efe(_ST, _MODEL, qs, _POLS)
+    b = mdp.all_policies_efe(dot, _MODEL, qs, _POLS)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-14)
+    post = mdp.infer_states(dot, _MODEL, qs, jnp.asarray([1, 2]))
+    for x, y in zip(post, mdp.infer_states(_ST, _MODEL, qs, jnp.asarray([1, 2])), strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-12)
