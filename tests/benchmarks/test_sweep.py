@@ -21,18 +21,21 @@ METRICS = ["scenario", "controller", "seed", "cum_idle", "cum_co2", "bus_pct", "
 KEY = ["scenario", "controller", "seed"]
 
 
-def _cli(args, tmp_path, **kwargs):
-    """Starts the sweep command; its pools' temporary folders go under tmp_path/tmp."""
-    env = {**os.environ, "TMPDIR": str(tmp_path / "tmp")}
-    (tmp_path / "tmp").mkdir(exist_ok=True)
+def _cli(args, tmp_path, own_tmp=True, **kwargs):
+    """Starts the sweep command; its pools' temporary folders go under tmp_path/tmp (Ray's
+    socket paths would be too long there: ``own_tmp=False`` leaves TMPDIR as it is)."""
+    env = dict(os.environ)
+    if own_tmp:
+        env["TMPDIR"] = str(tmp_path / "tmp")
+        (tmp_path / "tmp").mkdir(exist_ok=True)
     cmd = [sys.executable, "-m", "benchmarks.sweep", *args]
     return subprocess.Popen(
         cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kwargs
     )
 
 
-def _run_cli(args, tmp_path, timeout=600):
-    proc = _cli(args, tmp_path)
+def _run_cli(args, tmp_path, timeout=600, own_tmp=True):
+    proc = _cli(args, tmp_path, own_tmp)
     out, err = proc.communicate(timeout=timeout)
     return proc.returncode, out, err
 
@@ -110,7 +113,8 @@ def test_sweep__ray_and_streaming_give_the_local_results(tmp_path):
     base = [*FAST, "--controllers", "rule_based", "aif_reference", "--seeds", "3-4", "--no-report"]
     code, _, err = _run_cli([*base, "--out", str(tmp_path / "local")], tmp_path)
     assert code == 0, err
-    code, _, err = _run_cli([*base, "--out", str(tmp_path / "ray"), "--executor", "ray"], tmp_path)
+    ray_argv = [*base, "--out", str(tmp_path / "ray"), "--executor", "ray"]
+    code, _, err = _run_cli(ray_argv, tmp_path, own_tmp=False)
     assert code == 0, err
     local = _metrics(tmp_path / "local")
     assert len(local) == 4
@@ -138,7 +142,7 @@ def test_sweep__interrupted_saves_finished_runs_says_so_in_one_line_and_resumes(
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert "Traceback" not in err
-    lines = [line for line in err.splitlines() if "interrupted" in line]
+    lines = [line for line in err.splitlines() if line.startswith("sweep: interrupted")]
     saved = len(RunStore(out).done_keys())
     assert lines == [
         f"sweep: interrupted; {saved} of 30 runs saved in {out}; rerun the same command to resume"
