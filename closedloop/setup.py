@@ -99,8 +99,7 @@ def _made(name: str, files: tuple[tuple[str, Any], ...]) -> tuple[Controller, An
     args = dict(files)
     controller, params = registry.make(name, **args)
     contents = [p.read_bytes().hex() for p in registry.source_files(name, **args)]
-    facts = {k: v for k, v in asdict(registry.registration(name)).items() if not callable(v)}
-    return controller, params, config_hash(name, facts, contents)
+    return controller, params, config_hash(name, _facts(name), contents)
 
 
 @functools.cache
@@ -109,8 +108,12 @@ def _made_network(name: str, scenario: Scenario) -> tuple[Controller, Any, str]:
     from sumo_bridge import signal_plans
 
     controller, params = registry.make(name, plans=plan_arrays(signal_plans(scenario)))
-    facts = {k: v for k, v in asdict(registry.registration(name)).items() if not callable(v)}
-    return controller, params, config_hash(name, facts)
+    return controller, params, config_hash(name, _facts(name))
+
+
+def _facts(name: str) -> dict[str, Any]:
+    """A registration's fields that hash stably (its callables are named by their module)."""
+    return {k: v for k, v in asdict(registry.registration(name)).items() if not callable(v)}
 
 
 def controller_setup(

@@ -4,6 +4,7 @@ Strictness follows STYLE.md: rank promotion raises, warnings are errors (pyproje
 available (the reference-compatible AIF mode needs it; float32 tests ask for it explicitly).
 """
 
+import json
 import os
 from pathlib import Path
 
@@ -16,6 +17,8 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 SHARED_DIR = (Path(__file__).resolve().parents[1].parent / "shared").resolve()
 REFERENCE_DIR = SHARED_DIR / "reference"
 RESCO_DIR = SHARED_DIR / "resco"
+RESCO_MAPS = ("cologne1", "cologne3", "cologne8", "ingolstadt1", "ingolstadt7", "ingolstadt21",
+              "grid4x4", "arterial4x4")  # fmt: skip
 
 
 def _shared(path: Path) -> Path:
@@ -38,3 +41,9 @@ def reference_dir() -> Path:
 def resco_dir() -> Path:
     """`../shared/resco`: RESCO's maps and signal table."""
     return _shared(RESCO_DIR)
+
+
+@pytest.fixture(scope="session")
+def resco_table(resco_dir) -> dict:
+    """RESCO's signal table (`resco_signals.json`)."""
+    return json.loads((resco_dir / "resco_signals.json").read_text())

@@ -2,21 +2,20 @@
 input gives before any run (no SUMO here)."""
 
 import dataclasses
-import json
 import tomllib
 
 import pytest
 
 from sumo_bridge import ScenarioError, load_scenario, signal_plans, user_network
 from sumo_bridge.scenario import SCENARIO_DIR, Disturbances, load_disturbances, parse_scenario
+from tests.conftest import RESCO_MAPS
 
-MAPS = ("cologne1", "cologne3", "cologne8", "ingolstadt1", "ingolstadt7", "ingolstadt21",
-        "grid4x4", "arterial4x4")  # fmt: skip
+MAPS = RESCO_MAPS
 
 
 @pytest.fixture(scope="module")
-def table(resco_dir):
-    return json.loads((resco_dir / "resco_signals.json").read_text())
+def table(resco_table):
+    return resco_table
 
 
 @pytest.mark.parametrize("name", MAPS)

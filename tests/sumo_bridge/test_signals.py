@@ -1,8 +1,6 @@
 """Signal plans: RESCO's greens and yellows derived from each map's own programs, and the lane
 incidence of RESCO's phase pairs."""
 
-import json
-
 import numpy as np
 import pytest
 
@@ -15,14 +13,14 @@ from sumo_bridge.signals import (
     resco_plan,
     yellow_table,
 )
+from tests.conftest import RESCO_MAPS
 
-MAPS = ("cologne1", "cologne3", "cologne8", "ingolstadt1", "ingolstadt7", "ingolstadt21",
-        "grid4x4", "arterial4x4")  # fmt: skip
+MAPS = RESCO_MAPS
 
 
 @pytest.fixture(scope="module")
-def table(resco_dir):
-    return json.loads((resco_dir / "resco_signals.json").read_text())
+def table(resco_table):
+    return resco_table
 
 
 @pytest.mark.parametrize("name", MAPS)
