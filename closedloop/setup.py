@@ -103,12 +103,29 @@ def _made(name: str, files: tuple[tuple[str, Any], ...]) -> tuple[Controller, An
 
 
 @functools.cache
-def _made_network(name: str, scenario: Scenario) -> tuple[Controller, Any, str]:
-    """The network version of ``name`` for the scenario's lights (params from its plans)."""
+def _made_network(name: str, scenario: Scenario, map_name: str) -> tuple[Controller, Any, str]:
+    """The network version of ``name`` for the scenario's lights: params from its plans, and from
+    the map's checkpoint or a model fitted to the map (fitted here if not cached)."""
     from sumo_bridge import signal_plans
 
-    controller, params = registry.make(name, plans=plan_arrays(signal_plans(scenario)))
-    return controller, params, config_hash(name, _facts(name))
+    reg = registry.registration(name)
+    plans = plan_arrays(signal_plans(scenario))
+    if reg.network_source == "plan":
+        controller, params = registry.make(name, plans=plans)
+        return controller, params, config_hash(name, _facts(name))
+    if reg.network_source == "checkpoint":
+        source = registry.network_checkpoint_path(name, map_name)
+        if not source.is_file():
+            raise SweepConfigError(
+                f"{name}: no checkpoint for map {map_name} at {source} "
+                f"(train one: python -m benchmarks.train_idqn --map {map_name} --ship)"
+            )
+    else:
+        from closedloop.netfit import fitted_model  # runs SUMO when the fit is not cached
+
+        source = fitted_model(name, scenario)
+    controller, params = registry.make(name, plans=plans, checkpoint=source)
+    return controller, params, config_hash(name, _facts(name), [source.read_bytes().hex()])
 
 
 def _facts(name: str) -> dict[str, Any]:
@@ -121,7 +138,7 @@ def controller_setup(
 ) -> tuple[Controller, Any, str]:
     """(controller, params, hash of what determines them) of ``name`` in the cell."""
     if map_name:
-        return _made_network(name, _map_scenario(cfg, map_name))
+        return _made_network(name, _map_scenario(cfg, map_name), map_name)
     args = _make_args(cfg, name, number)
     checkpoint = args.get("checkpoint")
     if checkpoint is not None and not Path(checkpoint).is_file():

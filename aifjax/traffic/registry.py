@@ -34,6 +34,9 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 ParamsSource = Literal["model", "checkpoint", "defaults"]
 # Which sensor channel a controller reads: SPEC 3's noisy counts.
 Sensor = Literal["paper"]
+# Where a network controller's params come from besides the map's plans: nothing, a trained
+# checkpoint per map, or a model fitted to the map (the sweep fits it, cached by content).
+NetworkSource = Literal["plan", "checkpoint", "fitted"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,9 +55,13 @@ class Registration:
     # Checkpoint path relative to the repository, {scenario} = the disturbance set's number.
     checkpoint: str | None = None
     # Networks: the per-light constructor, and "module:function" building its params from the
-    # map's PhasePlan (L, ...) (default: the plan itself); lanes observed up to detection_m.
+    # map's PhasePlan (L, ...) (default: the plan itself), called as f(plans) for source "plan"
+    # and f(plans, path) with the checkpoint or fitted model file otherwise; lanes observed up to
+    # detection_m. network_checkpoint: path relative to the repository, {map} = the map's name.
     network: str | None = None
     network_params: str | None = None
+    network_source: NetworkSource = "plan"
+    network_checkpoint: str | None = None
     detection_m: float = 200.0
 
 
@@ -69,6 +76,12 @@ def register(registration: Registration) -> None:
         raise ValueError(f"{registration.name}: params must be model, checkpoint or defaults")
     if registration.params == "checkpoint" and registration.checkpoint is None:
         raise ValueError(f"{registration.name}: a checkpoint controller needs a checkpoint path")
+    if registration.network_source not in ("plan", "checkpoint", "fitted"):
+        raise ValueError(f"{registration.name}: network_source must be plan, checkpoint or fitted")
+    if registration.network_source == "checkpoint" and registration.network_checkpoint is None:
+        raise ValueError(f"{registration.name}: a network checkpoint controller needs its path")
+    if registration.network_source != "plan" and registration.network_params is None:
+        raise ValueError(f"{registration.name}: a checkpoint or fitted source needs network_params")
     if registration.constructor is None and registration.network is None:
         raise ValueError(f"{registration.name}: needs a junction or a network constructor")
     _REGISTRY[registration.name] = registration
@@ -106,6 +119,14 @@ def checkpoint_path(
     return REPO_ROOT / reg.checkpoint.format(scenario=scenario)
 
 
+def network_checkpoint_path(name: str, map_name: str) -> Path:
+    """The checkpoint the network version of ``name`` loads on the map ``map_name``."""
+    reg = registration(name)
+    if reg.network_checkpoint is None:
+        raise ValueError(f"controller {name!r} reads no network checkpoint")
+    return REPO_ROOT / reg.network_checkpoint.format(map=map_name)
+
+
 def source_files(
     name: str,
     *,
@@ -134,7 +155,8 @@ def make(
     """Builds the controller ``name`` and its params.
 
     ``plans``: a map's `aifjax.traffic.network.PhasePlan` (L, ...): the network version, deciding
-    one light, with params for every light (leading L).
+    one light, with params for every light (leading L); a network controller whose params come
+    from a checkpoint or a fitted model takes that file as ``checkpoint`` or ``model``.
     ``model``: the model TOML for controllers whose params are a `TrafficModel` (default
     configs/models/paper.toml; its mode settings become options, which ``options`` override).
     ``checkpoint`` or ``scenario``: the checkpoint of a trained controller (default: its
@@ -142,7 +164,7 @@ def make(
     """
     reg = registration(name)
     if plans is not None:
-        return _make_network(reg, plans, options)
+        return _make_network(reg, plans, checkpoint or model, options)
     if reg.constructor is None:
         raise ValueError(f"controller {name!r} decides network lights: give the map's plans")
     if reg.x64 and not jax.config.jax_enable_x64:
@@ -165,11 +187,21 @@ def make(
     return _stamped(controller, reg), params
 
 
-def _make_network(reg: Registration, plans: Any, options: dict[str, Any]) -> tuple[Controller, Any]:
+def _make_network(
+    reg: Registration, plans: Any, source: str | Path | None, options: dict[str, Any]
+) -> tuple[Controller, Any]:
     if reg.network is None:
         raise ValueError(f"controller {reg.name!r} has no network version (junction only)")
     controller = _import(reg.network)(**options)
-    params = _import(reg.network_params)(plans) if reg.network_params else plans
+    if reg.network_source == "plan":
+        params = _import(reg.network_params)(plans) if reg.network_params else plans
+    else:
+        what = "checkpoint" if reg.network_source == "checkpoint" else "fitted model file"
+        if source is None:
+            raise ValueError(f"controller {reg.name!r} on a network needs its {what}")
+        if not Path(source).is_file():
+            raise FileNotFoundError(f"{reg.name}: no {what} at {source}")
+        params = _import(reg.network_params)(plans, Path(source))
     return _stamped(controller, reg), params
 
 
