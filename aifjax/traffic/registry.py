@@ -275,6 +275,16 @@ def _builtin() -> Mapping[str, Registration]:
             Registration("max_pressure", None, network=f"{net}:make_max_pressure"),
             Registration("greedy", None, network=f"{net}:make_greedy", detection_m=50.0),
             Registration("random", None, network=f"{net}:make_random", detection_m=1.0),
+            # RESCO's IDQN (RESCO.md 8) with one network shared by the lights, per map
+            Registration(
+                "idqn",
+                None,
+                network="aifjax.traffic.idqn:make_idqn",
+                network_params="aifjax.traffic.idqn:idqn_params",
+                network_source="checkpoint",
+                network_checkpoint="checkpoints/idqn/{map}.ckpt",
+                detection_m=200.0,
+            ),
         )
     }
 
