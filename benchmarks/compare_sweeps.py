@@ -20,8 +20,8 @@ import pandas as pd
 
 RUN_KEY = ["map", "scenario", "controller", "seed"]
 TICK_KEY = [*RUN_KEY, "tick"]
-# Columns that name a configuration or a machine, not a result.
-IGNORED = {"config_hash", "network", "retried", "error"}
+# Columns that name a configuration or a machine, not a result (decision timings included).
+IGNORED = {"config_hash", "network", "retried", "error", "decide_s", "light_decisions"}
 EXACT_TICKS = ("action", "phase", "light_set", "observed_ns", "observed_ew")
 
 

@@ -14,6 +14,7 @@ decided, what goes back to SUMO, what a run's metrics are) is the scenario's wir
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -37,6 +38,10 @@ class RunOutput:
     summary: RunSummary | RunFailure
     metrics: dict[str, float]  # empty for a failed run
     ticks: dict[str, np.ndarray]  # columns over the run's T decision ticks
+    # Wall time of the jitted decisions (its share of each batched call, compilations excluded)
+    # and how many light-decisions they made: the controller's decision throughput.
+    decide_s: float = 0.0
+    decisions: int = 0
 
 
 def sensor_for(scenario: Scenario) -> SensorConfig:
@@ -54,6 +59,7 @@ def wiring_for(pool: SumoPool, controller: Controller, params: Any, sensor: Sens
 
 
 _DECIDE: dict[tuple, Any] = {}  # wiring key -> its jitted decision: one per controller and sensor
+_COMPILED: set[tuple] = set()  # (wiring key, batch size) already called once (compiled)
 
 
 def _decide_fn(wiring) -> Any:
@@ -112,11 +118,14 @@ def stream_runs(
     logged = np.broadcast_to(wiring.initial_logged, (w, *np.shape(wiring.initial_logged))).copy()
     log = TickLog(w)
     sizes = _decision_sizes(w, min_ready)
+    lights = getattr(wiring, "lights", 1)
+    spent, made = np.zeros(w), np.zeros(w, np.int64)  # per row: decision seconds, decisions
     while True:
         ended, launched = feeder.turn_over(batch)
         for r, seed, summary, _ in ended:
             metrics, ticks = wiring.output(seed, summary, log.take(r))
-            yield RunOutput(int(seed), summary, metrics, ticks)
+            yield RunOutput(int(seed), summary, metrics, ticks, float(spent[r]), int(made[r]))
+            spent[r], made[r] = 0.0, 0
         if feeder.finished:
             return
         if launched:  # the new runs' rows start from the controller's initial state
@@ -134,10 +143,15 @@ def stream_runs(
             rows = np.concatenate([fresh, np.flatnonzero(~batch.valid)[: g - fresh.size]])
             valid = np.arange(g) < fresh.size
             sub = type(batch)(*(a[rows] for a in batch))
+            began = time.perf_counter()
             state, action, trace, obs = decide(
                 params, state, wiring.measure(sub), roots, sub.tick, rows, valid
             )
             action, trace, obs = jax.device_get((action, trace, obs))
+            if (wiring.key, g) in _COMPILED:  # the first call of a size is mostly compilation
+                spent[fresh] += (time.perf_counter() - began) / fresh.size
+                made[fresh] += lights
+            _COMPILED.add((wiring.key, g))
             action = action.astype(np.int32)
             commands[rows], set_mask = wiring.commands(action, valid, logged[rows])
             logged[fresh] = action[: fresh.size]

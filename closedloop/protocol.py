@@ -36,6 +36,9 @@ class SweepConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     # Network maps instead (names in configs/scenarios/resco/, or scenario paths); when given,
     # `network` is not used and every map runs every scenario, controller and seed.
     maps: tuple[str, ...] = ()
+    # Controllers that run only on some of the maps (e.g. a learner where a checkpoint is
+    # shipped): controller -> its maps; the others run on every map.
+    only_maps: dict[str, tuple[str, ...]] = {}
     model: str = "configs/models/paper.toml"  # AIF model TOML
     dqn_checkpoints: str = "checkpoints/dqn"  # one checkpoint per scenario, dqn_S<N>.ckpt
     net_file: str | None = None  # user-provided network (--net), with routes
@@ -53,6 +56,11 @@ class SweepConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
             raise ValueError(f"min_ready ({self.min_ready}) cannot exceed workers ({self.workers})")
         if (self.net_file is None) != (self.route_file is None):
             raise ValueError("--net and --routes (net_file and route_file) go together")
+
+    def runs_on(self, controller: str, map_name: str) -> bool:
+        """Whether ``controller`` runs on ``map_name`` (always on the junction and user maps)."""
+        maps = self.only_maps.get(controller)
+        return maps is None or not map_name or map_name not in self.maps or map_name in maps
 
     def replace(self, **changes: Any) -> SweepConfig:
         """A copy with ``changes``, validated like the TOML."""

@@ -109,6 +109,7 @@ def run_records(
             "error": s.error if s.failed else "",
         }
         row.update(out.metrics)
+        row.update(decide_s=out.decide_s, light_decisions=out.decisions)
         if not s.failed:
             row.update({f"trip_{k}": v for k, v in s.truth.items()})
             row["end_time"] = s.end_time

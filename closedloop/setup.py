@@ -169,7 +169,23 @@ def scenario_hash(scenario: Scenario, max_time: float) -> str:
 
 
 def cells(cfg: SweepConfig) -> list[Cell]:
-    return [(m, n, c) for m in maps_of(cfg) for n in cfg.scenarios for c in cfg.controllers]
+    return [
+        (m, n, c)
+        for m in maps_of(cfg)
+        for n in cfg.scenarios
+        for c in cfg.controllers
+        if cfg.runs_on(c, m)
+    ]
+
+
+def skipped(cfg: SweepConfig) -> dict[str, tuple[str, ...]]:
+    """Controller -> the protocol's maps it does not run on (its ``only_maps``)."""
+    out = {}
+    for c in cfg.controllers:
+        maps = tuple(m for m in maps_of(cfg) if not cfg.runs_on(c, m))
+        if maps:
+            out[c] = maps
+    return out
 
 
 def validate(cfg: SweepConfig) -> dict[Cell, str]:
@@ -181,13 +197,18 @@ def validate(cfg: SweepConfig) -> dict[Cell, str]:
     for p in (cfg.net_file, cfg.route_file, cfg.signals_file):
         if p is not None and not Path(p).is_file():
             raise SweepConfigError(f"file not found: {p}")
+    if not cells(cfg):
+        raise SweepConfigError(
+            f"nothing to run: {', '.join(cfg.controllers)} run on none of the maps "
+            f"{', '.join(maps_of(cfg))} (only_maps: {dict(cfg.only_maps)})"
+        )
     hashes = {}
     for m in maps_of(cfg):
         for number in cfg.scenarios:
             if number == 0 and not m:
                 raise SweepConfigError("scenario 0 (clean detectors) is for network maps")
             scenario_key = scenario_hash(scenario_for(cfg, number, m), cfg.max_time)
-            for name in cfg.controllers:
+            for name in (c for c in cfg.controllers if cfg.runs_on(c, m)):
                 try:
                     _, _, h = controller_setup(cfg, name, number, m)
                 except ValueError as err:

@@ -22,7 +22,7 @@ from closedloop.executors import EXECUTORS, bare_sumo_estimate, parallelism
 from closedloop.files import atomic_write
 from closedloop.protocol import REPO_ROOT, SweepConfig
 from closedloop.records import Record, RunStore, run_key
-from closedloop.setup import Cell, cells, maps_of, plan, validate
+from closedloop.setup import Cell, cells, maps_of, plan, skipped, validate
 
 COMPILE_CACHE = REPO_ROOT / ".cache" / "jax"
 
@@ -58,6 +58,12 @@ def prepare(cfg: SweepConfig, out: str | Path | None = None) -> Prepared:
     """Validates everything (configuration errors raise here, before any simulation) and plans
     the runs not yet on disk in ``out`` (default results/<protocol name>/)."""
     hashes = validate(cfg)
+    for name, maps in skipped(cfg).items():
+        only = ", ".join(cfg.only_maps[name])
+        print(
+            f"sweep: {name} runs only on {only} (only_maps); not on {', '.join(maps)}",
+            file=sys.stderr,
+        )
     out = Path(out) if out else REPO_ROOT / "results" / cfg.name
     keys = tuple(
         run_key(n, c, s, hashes[(m, n, c)], m) for m, n, c in cells(cfg) for s in cfg.seeds

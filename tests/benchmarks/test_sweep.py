@@ -174,8 +174,11 @@ def test_sweep__a_network_map_command_writes_rescos_metrics(tmp_path):
         runs.set_index("controller").loc[c, "delay_mean"] for c in ("max_pressure", "fixed_time")
     )
     assert 5 < mp < ft < 200
+    # decision throughput: every decision but the compiling first call, timed
+    assert (runs.decide_s > 0).all() and runs.light_decisions.between(300, 361).all()
     report = (out / "report.md").read_text()
     assert "| cologne1 | S0 | max_pressure | 1 |" in report
+    assert "decisions/s" in report
     assert (out / "fig_delay.png").stat().st_size > 1000
 
 
