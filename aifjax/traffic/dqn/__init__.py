@@ -7,7 +7,8 @@ the checkpoints; the registry builds the "dqn" controller with `make_dqn` and `l
     config      DQNConfig, TrainingProtocol, load_config (configs/models/dqn.toml)
     network     QNetwork, q_values, act, obs_vector, reward
     replay      Transition, ReplayBuffer, buffer_init / buffer_add / buffer_sample
-    learner     TrainState, td_loss, update, epsilon, LearnerState, train_tick
+    learner     TrainState, td_loss, td_loss_with, apply_update, update, epsilon, LearnerState,
+                train_tick
     checkpoint  checkpoint_to_bytes / checkpoint_from_bytes, load_policy
     controller  make_dqn (greedy, key-first step)
 """
@@ -44,12 +45,14 @@ from aifjax.traffic.dqn.learner import (
     TickMetrics,
     TrainState,
     UpdateMetrics,
+    apply_update,
     decay_episodes,
     episode_reset,
     epsilon,
     learner_init,
     optimizer,
     td_loss,
+    td_loss_with,
     train_init,
     train_tick,
     update,
@@ -92,6 +95,7 @@ __all__ = [
     "Transition",
     "UpdateMetrics",
     "act",
+    "apply_update",
     "buffer_add",
     "buffer_init",
     "buffer_sample",
@@ -117,6 +121,7 @@ __all__ = [
     "q_values",
     "reward",
     "td_loss",
+    "td_loss_with",
     "train_init",
     "train_tick",
     "update",

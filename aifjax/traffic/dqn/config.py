@@ -66,11 +66,12 @@ class DQNConfig(_Fields, frozen=True):
         return msgspec.structs.replace(self, **changes)
 
 
-def config_to_dict(cfg: DQNConfig) -> dict[str, Any]:
-    """The config as plain JSON/TOML values (tuples become lists): what a checkpoint records."""
-    out = msgspec.structs.asdict(cfg)
-    out["hidden"] = list(cfg.hidden)
-    return out
+def config_to_dict(cfg: msgspec.Struct) -> dict[str, Any]:
+    """A config Struct (DQNConfig, or another learner's) as plain JSON/TOML values (tuples become
+    lists): what a checkpoint records."""
+    return {
+        k: list(v) if isinstance(v, tuple) else v for k, v in msgspec.structs.asdict(cfg).items()
+    }
 
 
 def config_from_dict(table: Any, source: str = "DQN config") -> DQNConfig:

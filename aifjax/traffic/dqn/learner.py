@@ -12,6 +12,7 @@ Shapes: O = input features, A = actions, B = minibatch, W = simulations stepped 
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import jax
@@ -65,26 +66,63 @@ def td_loss(
     params: Any, target_params: Any, batch: Transition, gamma: float
 ) -> tuple[Array, UpdateMetrics]:
     """mean_b (Q(s_b, a_b) - (r_b + gamma (1 - done_b) max_a' Q_target(s'_b, a')))^2."""
-    q = q_values(params, batch.obs)  # (B, A)
+    return td_loss_with(q_values, params, target_params, batch, gamma)
+
+
+def td_loss_with(
+    q_fn: Callable[[Any, Array], Array],
+    params: Any,
+    target_params: Any,
+    batch: Transition,
+    gamma: float,
+    *,
+    huber: bool = False,
+    next_mask: Array | None = None,
+) -> tuple[Array, UpdateMetrics]:
+    """`td_loss` for any Q-function ``q_fn(params, obs (B, O)) -> (B, A)``: the batch mean of the
+    squared TD error, or of its Huber loss (delta 1, pfrl's ``clip_delta``) with ``huber``;
+    ``next_mask`` (B, A) bool restricts the max over a' to the next state's valid actions."""
+    q = q_fn(params, batch.obs)  # (B, A)
     q_taken = jnp.take_along_axis(q, batch.action[:, None], axis=1)[:, 0]
-    q_next = q_values(target_params, batch.next_obs).max(axis=1)
+    q_next_all = q_fn(target_params, batch.next_obs)
+    if next_mask is not None:
+        q_next_all = jnp.where(next_mask, q_next_all, -jnp.inf)
+    q_next = q_next_all.max(axis=1)
     target = batch.reward + gamma * (1.0 - batch.done) * q_next
     target = jax.lax.stop_gradient(target.astype(jnp.float32))
-    loss = optax.squared_error(q_taken, target).mean()
+    if huber:
+        loss = optax.huber_loss(q_taken, target, delta=1.0).mean()
+    else:
+        loss = optax.squared_error(q_taken, target).mean()
     return loss, UpdateMetrics(loss, q_taken.mean(), target.mean())
+
+
+def apply_update(
+    loss_fn: Callable[[Any, Any, Transition], tuple[Array, UpdateMetrics]],
+    tx: optax.GradientTransformation,
+    target_sync: int,
+    state: TrainState,
+    batch: Transition,
+) -> tuple[TrainState, UpdateMetrics]:
+    """One optimiser step on ``loss_fn(params, target_params, batch)``; the target network is
+    copied from the online one every ``target_sync`` updates (`optax.periodic_update`)."""
+    (_, metrics), grads = jax.value_and_grad(loss_fn, has_aux=True)(
+        state.params, state.target_params, batch
+    )
+    step, opt_state = tx.update(grads, state.opt_state, state.params)
+    params = optax.apply_updates(state.params, step)
+    updates = state.updates + 1
+    target_params = optax.periodic_update(params, state.target_params, updates, target_sync)
+    return TrainState(params, target_params, opt_state, updates), metrics
 
 
 def _update(
     cfg: DQNConfig, state: TrainState, batch: Transition
 ) -> tuple[TrainState, UpdateMetrics]:
-    (_, metrics), grads = jax.value_and_grad(td_loss, has_aux=True)(
-        state.params, state.target_params, batch, cfg.gamma
-    )
-    step, opt_state = optimizer(cfg).update(grads, state.opt_state, state.params)
-    params = optax.apply_updates(state.params, step)
-    updates = state.updates + 1
-    target_params = optax.periodic_update(params, state.target_params, updates, cfg.target_sync)
-    return TrainState(params, target_params, opt_state, updates), metrics
+    def loss_fn(params, target_params, batch):
+        return td_loss(params, target_params, batch, cfg.gamma)
+
+    return apply_update(loss_fn, optimizer(cfg), cfg.target_sync, state, batch)
 
 
 @functools.partial(jax.jit, static_argnums=0)
