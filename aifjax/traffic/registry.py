@@ -275,6 +275,17 @@ def _builtin() -> Mapping[str, Registration]:
             Registration("max_pressure", None, network=f"{net}:make_max_pressure"),
             Registration("greedy", None, network=f"{net}:make_greedy", detection_m=50.0),
             Registration("random", None, network=f"{net}:make_random", detection_m=1.0),
+            # AIF with a generative model fitted to each map (closedloop.netfit)
+            *(
+                Registration(
+                    n,
+                    None,
+                    network=f"aifjax.traffic.aif_net:make_{n}",
+                    network_params="aifjax.traffic.aif_net:network_params",
+                    network_source="fitted",
+                )
+                for n in ("aif_net", "aif_net_online")
+            ),
             # RESCO's IDQN (RESCO.md 8) with one network shared by the lights, per map
             Registration(
                 "idqn",
