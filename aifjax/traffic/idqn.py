@@ -359,7 +359,7 @@ def train_tick(
     eps: Array,  # (W,)
 ) -> tuple[Learner, TickOut]:
     """Store the W x L transitions (s_prev, a_prev, r, s, terminal) of the active simulations that
-    have a previous tick, do one update per active simulation (minibatch 32 L) once the buffer
+    have a previous tick, do one update per such simulation (minibatch 32 L) once the buffer
     holds the learning start, then pick every light's epsilon-greedy action."""
     w, lights, o = learner.prev_obs.shape
     _, batch_size, starts = cfg.scaled(lights)
@@ -387,8 +387,10 @@ def train_tick(
         return (state, loss_sum + loss, n + ready.astype(jnp.int32)), None
 
     init = (learner.train, jnp.zeros((), jnp.float32), jnp.zeros((), jnp.int32))
+    # one update per stored transition of a simulation, as pfrl updates in `observe` (not at
+    # an episode's first observation)
     (train, loss_sum, n_updates), _ = jax.lax.scan(
-        one, init, (jax.random.split(k_update, w), active)
+        one, init, (jax.random.split(k_update, w), stored)
     )
     q = q_values(cfg, layout, train.params, vec)  # (W, L, P)
     valid = split_vector(vec, layout)[1]

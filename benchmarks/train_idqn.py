@@ -1,0 +1,77 @@
+"""Train IDQN (RESCO.md 8, one network shared by the lights) on a RESCO map through the SUMO pool.
+
+    python -m benchmarks.train_idqn --map M [--episodes E] [--workers W] [--out DIR] [--ship]
+
+closedloop.net_training.train: episodes e..e+W-1 run in lockstep in W SUMO workers on
+configs/scenarios/resco/<M>.toml, S0 (RESCO's clean detectors), and share one replay buffer;
+episode e uses seed 42000 + e and lasts RESCO's hour (360 decisions). Hyperparameters and the
+episodes per map are in configs/models/idqn.toml. Outputs in --out (default results/idqn/<M>):
+`state.ckpt` (resumable: re-running the same command continues from it; Ctrl-C or SIGTERM keeps
+the last one), `policy.ckpt`, `curve.csv`, `curve.png`. `--ship` copies the finished policy and
+curve to checkpoints/idqn/<M>.ckpt and <M>_curve.csv/png (what the sweep's "idqn" loads).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from aifjax.traffic.idqn import DEFAULT_CONFIG, load_config
+from closedloop import net_training
+from closedloop.interrupt import terminate_as_interrupt
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m benchmarks.train_idqn", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p.add_argument("--map", required=True, help="a RESCO map, e.g. cologne1")
+    p.add_argument("--episodes", type=int, default=None, help="default: the TOML's for the map")
+    p.add_argument("--workers", type=int, default=None, help="parallel SUMO episodes (TOML: 2)")
+    p.add_argument("--out", type=Path, default=None, help="default results/idqn/<map>")
+    p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="IDQN model TOML")
+    p.add_argument("--checkpoint-every", type=int, default=None, help="episodes (default TOML)")
+    p.add_argument("--max-decisions", type=int, default=None,
+                   help="cut every episode after this many observations (smoke tests)")  # fmt: skip
+    p.add_argument("--ship", action="store_true", help="copy the result to checkpoints/idqn/")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    cfg, protocol = load_config(args.config)
+    if args.checkpoint_every is not None:
+        protocol = protocol.replace(checkpoint_every=args.checkpoint_every)
+    out = args.out or net_training.default_out(args.map)
+    try:
+        with terminate_as_interrupt():
+            result = net_training.train(
+                args.map, episodes=args.episodes, workers=args.workers, out=out, cfg=cfg,
+                protocol=protocol, max_decisions=args.max_decisions,
+                progress=not args.no_progress,
+            )  # fmt: skip
+    except KeyboardInterrupt:
+        state = out / "state.ckpt"
+        kept = f"{state} keeps the last checkpoint" if state.exists() else "no checkpoint yet"
+        print(f"\ntrain_idqn: interrupted; {kept}; rerun the same command to resume",
+              file=sys.stderr)  # fmt: skip
+        return 130
+    per_episode = result.session_s / max(result.episodes_run, 1)
+    print(
+        f"{args.map}: {len(result.curve)} episodes, {result.episodes_run} this session in "
+        f"{result.session_s:.1f} s ({per_episode:.2f} s/episode); total wall "
+        f"{result.wall_s:.1f} s; outputs in {out}"
+    )
+    if args.ship:
+        try:
+            target = net_training.ship(out, args.map)
+        except FileNotFoundError as err:
+            raise SystemExit(f"--ship: {err}") from None
+        print(f"shipped {target} (+ {args.map}_curve.csv, .png)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
