@@ -2,8 +2,11 @@
 beside the same call on a one-light map (the ratio: how the call grows with the lights).
 
     python -m benchmarks.decision_cost [--map ingolstadt21] [--reference cologne1] [--rows 16]
-        [--controllers NAME ...] [--repeats N] [--json PATH]
+        [--controllers NAME ...] [--junction NAME ...] [--repeats N] [--json PATH]
 
+With a map-fitted controller (aif_net, aif_net_online; the map's fitted model, fitted first if not
+cached), the paper's junction controllers (`--junction`, default aif_reference and aif) are timed
+at the same rows, and each such controller's cost per light-decision is compared with theirs.
 Last line: `ratio <map>/<reference>: R` for the first controller (call time, same rows).
 """
 
@@ -16,9 +19,10 @@ from collections.abc import Sequence
 
 import jax
 
-from perf.decision import map_plans, time_decision
+from aifjax.traffic import registry
+from perf.decision import map_plans, time_decision, time_junction
 
-DEFAULT = ("max_pressure", "greedy", "random", "fixed_time", "rule_based")
+DEFAULT = ("max_pressure", "greedy", "random", "fixed_time", "rule_based", "aif_net")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -27,6 +31,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--reference", default="cologne1", help="a one-light map")
     ap.add_argument("--rows", type=int, default=16)
     ap.add_argument("--controllers", nargs="+", default=list(DEFAULT))
+    ap.add_argument("--junction", nargs="*", default=["aif_reference", "aif"],
+                    help="junction controllers to compare a fitted network AIF with")  # fmt: skip
     ap.add_argument("--repeats", type=int, default=50)
     ap.add_argument("--json", help="write the figures here")
     args = ap.parse_args(argv)
@@ -47,6 +53,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     for c in args.controllers:
         ratio = by[(args.map, c)]["call_s"] / by[(args.reference, c)]["call_s"]
         print(f"{c}: call on {args.map} / on {args.reference} = {ratio:.2f}")
+    fitted = [c for c in args.controllers if registry.registration(c).network_source == "fitted"]
+    for j in args.junction if fitted else ():
+        r = time_junction(j, args.rows, args.repeats)
+        r["map"] = "junction"
+        results.append(r)
+        print(
+            f"{'junction':>12s} {j:>14s}: 1 light x {args.rows} rows, call "
+            f"{1e6 * r['call_s']:8.1f} us, {1e6 * r['per_light_decision_s']:6.2f} us per "
+            f"light-decision (compile {r['compile_s']:.2f} s)"
+        )
+        for c in fitted:
+            per = by[(args.map, c)]["per_light_decision_s"] / r["per_light_decision_s"]
+            print(f"{c}: per light-decision on {args.map} / {j} per junction decision = {per:.3f}")
     first = args.controllers[0]
     ratio = by[(args.map, first)]["call_s"] / by[(args.reference, first)]["call_s"]
     if args.json:

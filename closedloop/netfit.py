@@ -32,7 +32,7 @@ from sumo_bridge.scenario import NetworkFiles
 
 CACHE_DIR = REPO_ROOT / ".cache" / "aif_net"
 FIT_VERSION = 1  # bump when the fit's code changes what it writes
-TICK_FIELDS = ("phase", "count", "queue", "approach", "wait")
+TICK_FIELDS = ("phase", "count", "queue", "approach", "wait")  # FEATURES and the phase
 
 
 def _digest(*parts: Any) -> str:
@@ -101,14 +101,16 @@ def fit_arrays(plans, ticks: list[dict], settings: AifNetSettings) -> dict[str, 
                       bus=t["count"] * 0, out_queue=t["count"][..., :1] * 0)  # fmt: skip
         f = np.asarray(feats(served, obs))  # (T, L, P, O)
         features.append(f)
-        counts.append(np.einsum("lpn,tln->tlp", served, np.asarray(t["count"], np.float64)))
+        label = np.asarray(t[settings.fit.label], np.float64)
+        counts.append(np.einsum("lpn,tln->tlp", served, label))
         phases.append(np.asarray(t["phase"]))
     n_l, n_p = valid.shape
     yellow = np.zeros((n_l, n_p, n_p), bool)
     for l, pl in enumerate(plans):
         y = np.asarray(pl.yellows)
         yellow[l, : y.shape[0], : y.shape[1]] = y >= 0
-    count_dim = names.index("count") if "count" in names else None
+    label = settings.fit.label
+    count_dim = names.index(label) if label in names else None
     out = fit_network_model(features, counts, phases, valid, yellow, settings.fit, count_dim)
     out["yellow"] = yellow
     return out

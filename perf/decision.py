@@ -45,8 +45,15 @@ def time_decision(
     name: str, plans, scenario: Any, rows: int, repeats: int = 50
 ) -> dict[str, float]:
     """Median seconds of one decision call for every light of ``rows`` simulations, its compile
-    time, and the cost per light-decision."""
-    controller, params = registry.make(name, plans=plan_arrays(plans))
+    time, and the cost per light-decision. A controller whose params are fitted to the map
+    (`network_source = "fitted"`, aif_net) uses the map's fitted model (fitted first if the cache
+    lacks it, `closedloop.netfit`)."""
+    source = None
+    if registry.registration(name).network_source == "fitted":
+        from closedloop.netfit import fitted_model
+
+        source = fitted_model(name, scenario)
+    controller, params = registry.make(name, plans=plan_arrays(plans), checkpoint=source)
     pool = SimpleNamespace(plans=plans, scenario=scenario)
     wiring = NetworkWiring(pool, controller, params, SensorConfig())
     decide = _decide_fn(wiring)
@@ -63,6 +70,32 @@ def time_decision(
         "rows": rows,
         "call_s": call,
         "per_light_decision_s": call / (rows * len(plans)),
+        "compile_s": compile_s,
+    }
+
+
+def time_junction(name: str, rows: int, repeats: int = 50) -> dict[str, float]:
+    """The same for a controller of the paper's junction (one light, two directions): one jitted
+    call of its step vmapped over ``rows`` simulations (the model shared)."""
+    import jax.numpy as jnp
+
+    from aifjax.traffic.types import Observation
+    from perf.efe import controller_case, random_observations
+
+    step, init, params = controller_case(name, None)
+    obs = Observation(
+        *(jnp.asarray(x) for x in random_observations(np.random.default_rng(0), rows))
+    )
+    keys = jax.random.split(jax.random.key(0), rows)
+    states = jax.vmap(lambda _: init(params))(jnp.arange(rows))
+    compile_s, (median_us, _) = time_jax(step, (keys, params, states, obs), repeats)
+    call = median_us * 1e-6
+    return {
+        "controller": name,
+        "lights": 1,
+        "rows": rows,
+        "call_s": call,
+        "per_light_decision_s": call / rows,
         "compile_s": compile_s,
     }
 

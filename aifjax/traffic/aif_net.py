@@ -136,7 +136,8 @@ def make_aif_net(
     ms, on = settings.model, settings.online
     config = RolloutConfig(horizon=ms.horizon, gamma=ms.gamma, lagged=False)
     score = score_fn(ms.lam, ms.weights)
-    count_dim = names.index("count") if "count" in names else None
+    label = settings.fit.label
+    count_dim = names.index(label) if label in names else None
 
     def init(params: AifNetParams) -> AifNetState:
         p = params.model.initial.shape[0]

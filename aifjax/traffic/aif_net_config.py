@@ -27,11 +27,8 @@ class FitSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     behaviour: Literal["max_pressure", "fixed_time"] = "max_pressure"
     seeds: Annotated[tuple[int, ...], msgspec.Meta(min_length=1)] = (1001, 1002, 1003)
     levels: Annotated[int, msgspec.Meta(ge=2, le=32)] = 6
-    features: Annotated[tuple[Feature, ...], msgspec.Meta(min_length=1)] = (
-        "count",
-        "queue",
-        "wait",
-    )
+    features: Annotated[tuple[Feature, ...], msgspec.Meta(min_length=1)] = ("queue", "wait")
+    label: Feature = "queue"
     bins: Literal["quantile"] | tuple[float, ...] = "quantile"
     prior: Annotated[float, msgspec.Meta(gt=0.0)] = 0.5
     pooled_prior: NonNeg = 10.0
