@@ -3,7 +3,9 @@
 Counts and sums over each direction's incoming edges: "edge" mode (the default) takes SUMO's own
 per-edge sums (edge.getWaitingTime / getCO2Emission), "ordered" sums the per-vehicle values in
 vehicle.getIDList order (the published runner's order). A vehicle's class is its type id, looked
-up once per vehicle.
+up once per vehicle. With ``RunConfig.per_second`` the idle and CO2 sums are also sampled after
+every 1 s step (the paper's "metrics at 1 s intervals"; SPEC 8), summed over the whole run and
+over t <= 3,600 s, and reported with the run's truth.
 """
 
 from __future__ import annotations
@@ -24,6 +26,34 @@ class Measure:
         self.kind: dict[str, int] = {}  # vehicle id -> class code
         self.pending_sum = 0
         self.pending_max = 0
+        self.edges = [e for e, _ in self.edge_dir]
+        self.idle_1s = self.co2_1s = self.idle_1s_3600 = self.co2_1s_3600 = 0.0
+        self.seconds = 0
+
+    def second(self, t: float) -> None:
+        """One per-second sample of idle (sum of waiting times, s) and CO2 (mg/s) over every
+        incoming edge of both directions (SUMO's per-edge sums, as the "edge" mode)."""
+        edge = libsumo.edge
+        idle = co2 = 0.0
+        for e in self.edges:
+            idle += edge.getWaitingTime(e)
+            co2 += edge.getCO2Emission(e)
+        self.idle_1s += idle
+        self.co2_1s += co2
+        self.seconds += 1
+        if t <= 3600.0:
+            self.idle_1s_3600 += idle
+            self.co2_1s_3600 += co2
+
+    def per_second_truth(self) -> dict[str, float]:
+        """The per-second sums (``second``) as truth keys."""
+        return {
+            "idle_1s": self.idle_1s,
+            "co2_1s": self.co2_1s,
+            "idle_1s_3600": self.idle_1s_3600,
+            "co2_1s_3600": self.co2_1s_3600,
+            "seconds_sampled": float(self.seconds),
+        }
 
     def __call__(self, t: float, tick: int, weather: bool) -> TickRecord:
         veh, edge = libsumo.vehicle, libsumo.edge

@@ -133,6 +133,7 @@ class SumoPool:
         cache_dir: str | None = None,
         spin_s: float | None = None,
         keep_outputs: bool = False,
+        per_second: bool = False,
     ):
         if workers < 1:
             raise ValueError(f"workers: expected >= 1, got {workers}")
@@ -148,6 +149,7 @@ class SumoPool:
         self.max_time = max_time
         self.measure_mode = measure_mode
         self.trip_outputs = trip_outputs
+        self.per_second = bool(per_second)  # idle and CO2 also sampled every 1 s (RunConfig)
         # a network run leaves its SUMO outputs in out_root until close (summary.events["outputs"])
         self.keep_outputs = keep_outputs
         if spin_s is None:  # spinning only pays while no worker waits for a core
@@ -250,6 +252,7 @@ class SumoPool:
             max_time=self.max_time,
             measure_mode=self.measure_mode,
             trip_outputs=self.trip_outputs,
+            per_second=self.per_second,
             out_root=self.out_root,
             plans=self.plans or (),
             yellow_s=sc.signals.yellow_s if network else 3,  # type: ignore[union-attr]

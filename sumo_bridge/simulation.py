@@ -134,6 +134,8 @@ class Simulation:
                 truth = read_truth(self._outdir)
                 truth["pending_max"] = float(self._measure.pending_max)
                 truth["pending_mean"] = self._measure.pending_sum / max(self._ticks, 1)
+                if self.cfg.per_second:
+                    truth.update(self._measure.per_second_truth())
         finally:
             self.cleanup()
         return RunSummary(
@@ -174,6 +176,7 @@ class Simulation:
         max_time = cfg.max_time
         next_eval = self._next_eval
         per_step = dist.weather or self._acc_state in ("armed", "active")
+        second = self._measure.second if cfg.per_second else None
         while expected() > 0:
             if max_time is not None and self._time >= max_time:
                 self._truncated = True
@@ -181,6 +184,8 @@ class Simulation:
             step()
             t = get_time()
             self._time = t
+            if second is not None:
+                second(t)
             if per_step:
                 if dist.weather:
                     self._weather = dist.weather_start <= t < dist.weather_end

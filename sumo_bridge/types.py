@@ -238,6 +238,8 @@ class RunConfig:
     # so the cheaper "edge" is the default.
     measure_mode: str = "edge"
     trip_outputs: bool = True  # tripinfo (+ emissions device) and statistics for the truth
+    # also sample idle and CO2 after every 1 s step; their sums join the truth (measure.Measure)
+    per_second: bool = False
     # where the run's folder of SUMO outputs is made (None: the system's temp dir); a pool gives
     # its own, removed when it closes, so a killed worker's outputs do not outlive the pool
     out_root: str | None = None
