@@ -50,21 +50,108 @@ class TrafficModel(NamedTuple):
     co2_scale: Array  # () multiplies the bridge's CO2 (mg/s) into the model's unit (g/s)
 
 
+WEIGHTINGS = ("own", "crossed")
+EV_KINDS = ("info_gain", "kl_prior")
+LOAD_KINDS = ("expected", "observed")
+
+
+def _check_choice(field: str, value: Any, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ValueError(f"{field} must be one of {choices}, got {value!r}")
+
+
+def _check_bool(field: str, value: Any) -> None:
+    if not isinstance(value, bool):
+        raise ValueError(f"{field} must be a bool, got {value!r}")
+
+
 @dataclasses.dataclass(frozen=True)
-class ReferenceSettings:
-    """Structure of the reference-compatible mode (SPEC 6.2)."""
+class Differences:
+    """Where the published implementation departs from the paper (SPEC 8), one setting each; the
+    defaults are the published code's. Shared by both AIF modes (``aif`` sets the paper's).
+
+    weights: "crossed" (PV_EW weighs NS's score by the EW share and EW's by the NS share, as
+      published) or "own" (each direction weighted by its own load share, Eq. 4).
+    ev: "kl_prior" (KL of the clipped predicted belief from the comparison belief, no observation
+      model, as published) or "info_gain" (the expected information gain, Eq. 3).
+    rescale: divide PV and EV per step by |their sum over the two actions| (published).
+    lagged: the greedy continuation applies the previous step's argmin (published) instead of the
+      argmin at the current belief.
+    guards: the 1e-300 guards (posterior prior, load-share and rescaling denominators) and the
+      max-shift of the published filter; False: exact log-space filtering, equal shares at zero
+      load, a zero rescaling sum left alone.
+    carried_prior: the KL's first comparison belief is the carried pre-observation prior p
+      (published); False: this tick's posterior r (only matters with ev = "kl_prior").
+    loads: the load-share weights along the rollout: "expected" (expected counts under the
+      predicted belief after the first step, SPEC 6.3) or "observed" (this tick's observed shares
+      held along the rollout).
+    mi_estimator: the information-gain estimator (with ev = "info_gain").
+    """
+
+    weights: str = "crossed"
+    ev: str = "kl_prior"
+    rescale: bool = True
+    lagged: bool = True
+    guards: bool = True
+    carried_prior: bool = True
+    loads: str = "expected"
+    mi_estimator: str = "kl"
+
+    def check(self, mode: str) -> None:
+        _check_choice(f"modes.{mode}.weights", self.weights, WEIGHTINGS)
+        _check_choice(f"modes.{mode}.ev", self.ev, EV_KINDS)
+        _check_choice(f"modes.{mode}.loads", self.loads, LOAD_KINDS)
+        _check_choice(f"modes.{mode}.mi_estimator", self.mi_estimator, MI_ESTIMATORS)
+        for name in ("rescale", "lagged", "guards", "carried_prior"):
+            _check_bool(f"modes.{mode}.{name}", getattr(self, name))
+
+    def differences(self) -> Differences:
+        """These settings' SPEC 8 part alone."""
+        return Differences(
+            **{f.name: getattr(self, f.name) for f in dataclasses.fields(Differences)}
+        )
+
+
+# The published code's choices; the paper's (``aif``'s defaults before a setting changes them).
+PUBLISHED = Differences()
+PAPER = Differences(
+    weights="own", ev="info_gain", rescale=False, lagged=False, guards=False, carried_prior=False
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class ReferenceSettings(Differences):
+    """Structure of the reference-compatible mode (SPEC 6.2); the defaults reproduce the
+    published decisions bit for bit, each SPEC 8 difference can be turned toward the paper."""
 
     horizon: int = 500
 
+    def __post_init__(self) -> None:
+        _check_int("modes.aif_reference.horizon", self.horizon, 1)
+        self.check("aif_reference")
+
 
 @dataclasses.dataclass(frozen=True)
-class PaperSettings:
-    """Structure of the paper-faithful mode (SPEC 6.3)."""
+class PaperSettings(Differences):
+    """Structure of the paper-faithful mode (SPEC 6.3): the paper's choice of every SPEC 8
+    difference by default, plus the policy's horizon, depth and discount.
 
+    gamma: the discount, None = the model's ``policy.gamma``.
+    switch_cost: a lost-time fraction in the transitions: in a predicted step whose action differs
+      from the previous one, the direction given green moves with (1 - c) T_green + c T_red
+      (the yellow and start-up time of a switch); 0 = none (the paper).
+    """
+
+    weights: str = "own"
+    ev: str = "info_gain"
+    rescale: bool = False
+    lagged: bool = True
+    guards: bool = False
+    carried_prior: bool = False
     horizon: int = 500
     depth: int = 1
-    rescale: bool = False
-    mi_estimator: str = "kl"
+    gamma: float | None = None
+    switch_cost: float = 0.0
 
     def __post_init__(self) -> None:
         _check_int("modes.aif.horizon", self.horizon, 1)
@@ -74,11 +161,22 @@ class PaperSettings:
                 f"modes.aif.depth must be <= min(horizon, 12), got {self.depth} "
                 f"(horizon {self.horizon})"
             )
-        if not isinstance(self.rescale, bool):
-            raise ValueError(f"modes.aif.rescale must be a bool, got {self.rescale!r}")
-        if self.mi_estimator not in MI_ESTIMATORS:
+        self.check("aif")
+        if self.gamma is not None and (
+            isinstance(self.gamma, bool)
+            or not isinstance(self.gamma, int | float)
+            or not 0.0 < self.gamma <= 1.0
+        ):
             raise ValueError(
-                f"modes.aif.mi_estimator must be one of {MI_ESTIMATORS}, got {self.mi_estimator!r}"
+                f"modes.aif.gamma must be a number in (0, 1] or absent, got {self.gamma!r}"
+            )
+        if (
+            isinstance(self.switch_cost, bool)
+            or not isinstance(self.switch_cost, int | float)
+            or not 0.0 <= self.switch_cost <= 1.0
+        ):
+            raise ValueError(
+                f"modes.aif.switch_cost must be a number in [0, 1], got {self.switch_cost!r}"
             )
 
 
@@ -198,11 +296,10 @@ def model_from_dict(d: Mapping[str, Any]) -> ModelSpec:
 
     modes = d.get("modes", {})
     ref_d = dict(modes.get("aif_reference", {}))
-    unknown = set(ref_d) - {"horizon"}
+    unknown = set(ref_d) - {f.name for f in dataclasses.fields(ReferenceSettings)}
     if unknown:
         raise ValueError(f"modes.aif_reference: unknown settings {sorted(unknown)}")
-    horizon = ref_d.get("horizon", default_horizon)
-    _check_int("modes.aif_reference.horizon", horizon, 1)
+    ref_d.setdefault("horizon", default_horizon)
     paper_d = dict(modes.get("aif", {}))
     unknown = set(paper_d) - {f.name for f in dataclasses.fields(PaperSettings)}
     if unknown:
@@ -236,7 +333,7 @@ def model_from_dict(d: Mapping[str, Any]) -> ModelSpec:
         name=str(m.get("name", "unnamed")),
         states=states,
         model=model,
-        reference=ReferenceSettings(horizon=horizon),
+        reference=ReferenceSettings(**ref_d),
         paper=PaperSettings(**paper_d),
         fit=FitSettings(count_bin_edges=edges),
     )
@@ -277,13 +374,13 @@ def log_preference(model: TrafficModel) -> Array:
     return -0.5 * (obs_dim * jnp.log(2.0 * jnp.pi) + log_det + trace + maha)
 
 
-def controller_rollout(horizon: int, cycle: bool = True) -> RolloutConfig:
-    """The AIF controllers' rollout structure: the lagged greedy continuation (SPEC 6.2 step 4),
-    checked for a repeating carry (CYCLE_LAG, CYCLE_FROM) unless ``cycle`` is False (every step
-    scored; performance only)."""
+def controller_rollout(horizon: int, cycle: bool = True, lagged: bool = True) -> RolloutConfig:
+    """The AIF controllers' rollout structure: the lagged greedy continuation (SPEC 6.2 step 4;
+    ``lagged`` False: the argmin at the current belief), checked for a repeating carry
+    (CYCLE_LAG, CYCLE_FROM) unless ``cycle`` is False (every step scored; performance only)."""
     return RolloutConfig(
         horizon=horizon,
-        lagged=True,
+        lagged=lagged,
         unroll=4,
         cycle=CYCLE_LAG if cycle else 0,
         cycle_from=CYCLE_FROM,

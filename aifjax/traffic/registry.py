@@ -222,17 +222,11 @@ def _stamped(controller: Any, reg: Registration) -> Controller:
 
 
 def _reference_options(spec: ModelSpec) -> dict[str, Any]:
-    return {"horizon": spec.reference.horizon}
+    return dataclasses.asdict(spec.reference)
 
 
 def _paper_options(spec: ModelSpec) -> dict[str, Any]:
-    p = spec.paper
-    return {
-        "horizon": p.horizon,
-        "depth": p.depth,
-        "rescale": p.rescale,
-        "mi_estimator": p.mi_estimator,
-    }
+    return dataclasses.asdict(spec.paper)
 
 
 def _builtin() -> Mapping[str, Registration]:

@@ -146,7 +146,7 @@ def test_rollout__stops_scoring_at_its_cycle_and_matches_the_plain_scan(spec):
     prior = jnp.asarray(rng.dirichlet(np.ones(6), (16, 2)))
     weights = jnp.asarray(rng.integers(0, 30, (16, 2)).astype(np.float64))
     got = jax.jit(jax.vmap(lambda b, q, w: R.rollout(model, b, q, w, 500)))(post, prior, weights)
-    params = (R.reference_preference(model), transitions(model), model.means[:, 0], model.lam)
+    params = (R.reference_preference(model), transitions(model), model.means[:, 0], model.lam, None)
     plain = ax.RolloutConfig(horizon=500, lagged=True)
     discounts = model.gamma ** jnp.arange(500)
 
