@@ -4,10 +4,14 @@ Results are cached under `.cache/scenarios/<name>-<hash>/`, keyed by the content
 scenario's network, signal, vehicle types and demand plus the SUMO version and GENERATOR_VERSION.
 Demand (SPEC 2): the multiplier m(t) is log-linear between knots and holds the last knot's value
 after it. A deterministic stream with base headway h departs at t_0 = 0, t_{k+1} = t_k + h / m(t_k).
-An irregular stream of n vehicles departs at M^{-1}(u_(i) M(end)), where M is the cumulative
-multiplier and u_(1) <= ... <= u_(n) are sorted uniforms from a generator seeded by the demand seed
-and the stream's index (an inhomogeneous Poisson process with intensity proportional to m(t),
-conditioned on its count).
+An irregular stream of n vehicles with a profile (the heavy vehicles: piecewise-constant weights
+w_j on bins [e_j, e_{j+1}), cumulative W, and a gap shape k) departs at W^{-1}(S_i / S_{n+1}), where
+S_i = g_1 + ... + g_i and g_1..g_{n+1} ~ Gamma(k) iid: a renewal process with Gamma(k) gaps in the
+profile's time, conditioned on its count (k = 1: an inhomogeneous Poisson process; larger k: more
+regular). Without a profile it departs at M^{-1}(u_(i) M(end)), where M is the cumulative
+multiplier and u_(1) <= ... <= u_(n) are sorted uniforms (a Poisson process with intensity
+proportional to m(t), conditioned on its count). Either generator is seeded by the demand seed and
+the stream's index.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 import sumo
 
-from sumo_bridge.scenario import REPO_ROOT, Demand, GeneratedNetwork, Scenario, Stream
+from sumo_bridge.scenario import REPO_ROOT, Demand, GeneratedNetwork, Profile, Scenario, Stream
 
 GENERATOR_VERSION = "1"
 CACHE_DIR = REPO_ROOT / ".cache" / "scenarios"
@@ -85,9 +89,30 @@ def stream_departures(demand: Demand, stream: Stream, index: int) -> np.ndarray:
             )
         return times
     rng = np.random.default_rng([demand.seed, index])
+    if stream.profile is not None:
+        gaps = rng.gamma(stream.profile.shape, size=stream.count + 1)
+        return profile_inverse(stream.profile, np.cumsum(gaps)[:-1] / gaps.sum())
     grid, cum = _cumulative(demand)
     u = np.sort(rng.uniform(size=stream.count)) * cum[-1]
     return np.interp(u, cum, grid)
+
+
+def profile_cdf(profile: Profile, t: np.ndarray | float) -> np.ndarray:
+    """W(t) / W(end): the profile's cumulative weight, piecewise linear through the bin edges."""
+    edges = np.asarray(profile.edges, dtype=np.float64)
+    cum = np.concatenate([[0.0], np.cumsum(profile.weights)])
+    return np.interp(np.asarray(t, dtype=np.float64), edges, cum / cum[-1])
+
+
+def profile_inverse(profile: Profile, u: np.ndarray) -> np.ndarray:
+    """W^{-1}(u W(end)) for u in [0, 1); bins of weight 0 receive no departures."""
+    edges = np.asarray(profile.edges, dtype=np.float64)
+    cum = np.concatenate([[0.0], np.cumsum(profile.weights)])
+    cum = cum / cum[-1]
+    # the bin with cum[j] <= u < cum[j+1]: never one of weight 0
+    j = np.clip(np.searchsorted(cum, u, side="right") - 1, 0, len(edges) - 2)
+    width = np.maximum(cum[j + 1] - cum[j], np.finfo(np.float64).tiny)
+    return edges[j] + (u - cum[j]) / width * (edges[j + 1] - edges[j])
 
 
 def route_xml(scenario: Scenario) -> str:

@@ -113,14 +113,29 @@ class Route:
 
 
 @dataclass(frozen=True)
+class Profile:
+    """An irregular stream's departure profile: intensity proportional to weights[i] / (edges[i+1]
+    - edges[i]) on [edges[i], edges[i+1]), and gaps, in the profile's cumulative time, Gamma(shape)
+    distributed (shape 1: a Poisson process; larger: more regular). Fitted to the published route
+    file by `python -m benchmarks.heavy_profile` (sumo_bridge.heavy)."""
+
+    name: str
+    edges: tuple[float, ...]  # (K + 1,) s, increasing
+    weights: tuple[float, ...]  # (K,) >= 0, not all 0
+    shape: float = 1.0
+
+
+@dataclass(frozen=True)
 class Stream:
-    """A demand stream: deterministic (base_headway set) or irregular, following m(t)."""
+    """A demand stream: deterministic (base_headway set) or irregular, following its profile, or
+    m(t) when it has none."""
 
     route: str
     vtype: str
     count: int
     depart_lane: int
     base_headway: float | None = None
+    profile: Profile | None = None
 
 
 @dataclass(frozen=True)
@@ -327,6 +342,13 @@ class _Stream(_Toml):
     count: NonNegative
     depart_lane: int
     base_headway: PositiveFloat | None = None
+    profile: str | None = None  # a key of [demand.profiles]
+
+
+class _Profile(_Toml):
+    edges: Annotated[tuple[float, ...], msgspec.Meta(min_length=2)]
+    weights: Annotated[tuple[Annotated[float, msgspec.Meta(ge=0)], ...], msgspec.Meta(min_length=1)]
+    shape: PositiveFloat = 1.0
 
 
 class _Demand(_Toml):
@@ -336,6 +358,8 @@ class _Demand(_Toml):
     streams: tuple[_Stream, ...]
     depart_decimals: int = 2
     seed: int = 0
+    # name -> a _Profile table, converted per name so that errors name it (msgspec says `[...]`)
+    profiles: dict[str, dict[str, Any]] = msgspec.field(default_factory=dict)
 
 
 class _Signals(_Toml):
@@ -455,12 +479,25 @@ def _demand(source: str, d: _Demand, edge_ids: set[str], vtype_ids: set[str]) ->
         for e in r.edges:
             if e not in edge_ids:
                 raise _fail(source, f"demand.routes[{i}].edges", f"unknown edge {e!r}")
+    profiles = {name: _profile(source, name, p, d.end) for name, p in d.profiles.items()}
     route_ids = {r.id for r in d.routes}
     for i, s in enumerate(d.streams):
         if s.route not in route_ids:
             raise _fail(source, f"demand.streams[{i}].route", f"unknown route {s.route!r}")
         if s.vtype not in vtype_ids:
             raise _fail(source, f"demand.streams[{i}].vtype", f"unknown vtype {s.vtype!r}")
+        if s.profile is not None and s.profile not in profiles:
+            raise _fail(
+                source,
+                f"demand.streams[{i}].profile",
+                f"unknown profile {s.profile!r}; known: {sorted(profiles)}",
+            )
+        if s.profile is not None and s.base_headway is not None:
+            raise _fail(
+                source,
+                f"demand.streams[{i}].profile",
+                "a deterministic stream (base_headway) takes no profile",
+            )
     return Demand(
         end=d.end,
         knots=d.knots,
@@ -468,9 +505,38 @@ def _demand(source: str, d: _Demand, edge_ids: set[str], vtype_ids: set[str]) ->
         seed=d.seed,
         routes=tuple(Route(r.id, r.edges) for r in d.routes),
         streams=tuple(
-            Stream(s.route, s.vtype, s.count, s.depart_lane, s.base_headway) for s in d.streams
+            Stream(
+                s.route,
+                s.vtype,
+                s.count,
+                s.depart_lane,
+                s.base_headway,
+                None if s.profile is None else profiles[s.profile],
+            )
+            for s in d.streams
         ),
     )
+
+
+def _profile(source: str, name: str, table: dict[str, Any], end: float) -> Profile:
+    where = f"demand.profiles.{name}"
+    try:
+        p = msgspec.convert(table, _Profile, strict=True)
+    except msgspec.ValidationError as err:
+        at = _AT.fullmatch(str(err))
+        field_ = where + ("." + at[2] if at and at[2] else "")
+        raise _fail(source, field_, at[1] if at else str(err)) from None
+    if any(b <= a for a, b in zip(p.edges, p.edges[1:], strict=False)):
+        raise _fail(source, f"{where}.edges", "bin edges must increase")
+    if p.edges[0] < 0 or p.edges[-1] > end:
+        raise _fail(source, f"{where}.edges", f"bin edges must lie in [0, demand.end = {end}]")
+    if len(p.weights) != len(p.edges) - 1:
+        raise _fail(
+            source, f"{where}.weights", f"{len(p.weights)} weights for {len(p.edges) - 1} bins"
+        )
+    if not sum(p.weights) > 0:
+        raise _fail(source, f"{where}.weights", "at least one weight must be > 0")
+    return Profile(name, p.edges, p.weights, p.shape)
 
 
 def parse_scenario(table: dict, source: str = "<scenario>") -> Scenario:

@@ -1,16 +1,16 @@
 """The generated `paper` scenario against the published SUMO files (../shared/reference/sumo/).
 
-Heavy vehicles: the test is a two-sample Kolmogorov-Smirnov test (scipy.stats.ks_2samp) of the
-generated against the published departure times per class (bus, truck) and axis (EW, NS), each at
-alpha = 0.001 (the generator is seeded, so the outcome is fixed). Measured p-values: bus EW 0.0016,
-bus NS 0.32, truck EW 0.059, truck NS 0.059. The published heavy departures are not proportional
-to m(t) (pooled one-sample KS against m(t): p ~ 1e-9; they come later, in a dip-then-peak around
-2100-2700 s that the car streams do not show), so this generator follows SPEC 2 ("irregular times
-that follow m(t)") and is close to the published file only at this level.
+Heavy vehicles follow per-stream profiles fitted to the published file (`python -m
+benchmarks.heavy_profile`, sumo_bridge.heavy): the test is a two-sample Kolmogorov-Smirnov test
+(scipy.stats.ks_2samp) of the generated against the published departure times per stream (route
+and vehicle type) at alpha = 0.05; the generator is seeded, so the outcome is fixed (measured p:
+0.77 to 0.999; departing in proportion to m(t) instead, bus e_to_w gives p = 0.0075).
 """
 
 import collections
 import dataclasses
+import re
+import tomllib
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -18,8 +18,27 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from sumo_bridge.generate import build_scenario, multiplier, route_xml, stream_departures
-from sumo_bridge.scenario import load_scenario
+from sumo_bridge.generate import (
+    build_scenario,
+    multiplier,
+    profile_cdf,
+    profile_inverse,
+    route_xml,
+    stream_departures,
+)
+from sumo_bridge.scenario import (
+    SCENARIO_DIR,
+    Demand,
+    Profile,
+    ScenarioError,
+    Stream,
+    load_scenario,
+    parse_scenario,
+)
+
+HEAVY = [(v, r) for v in ("bus", "truck") for r in ("e_to_w", "w_to_e", "n_to_s", "s_to_n")]
+SPEC_COUNTS = {"bus": {"e_to_w": 72, "w_to_e": 72, "n_to_s": 46, "s_to_n": 46},
+               "truck": {"e_to_w": 46, "w_to_e": 46, "n_to_s": 32, "s_to_n": 32}}  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -95,19 +114,32 @@ def test_build_scenario__car_departures_within_1s_of_published(paper_files, refe
     assert np.median(diffs) < 0.05
 
 
-@pytest.mark.parametrize("vtype", ["bus", "truck"])
-@pytest.mark.parametrize("axis", [("e_to_w", "w_to_e"), ("n_to_s", "s_to_n")])
-def test_build_scenario__heavy_departures_close_to_published(
-    paper_files, reference_dir, vtype, axis
+@pytest.mark.parametrize(("vtype", "route"), HEAVY)
+def test_build_scenario__heavy_departures_per_stream_pass_ks_against_published(
+    paper_files, reference_dir, vtype, route
 ):
     def departs(path):
-        return np.array([v[3] for v in _vehicles(path) if v[1] == vtype and v[2] in axis])
+        return np.array([v[3] for v in _vehicles(path) if v[1] == vtype and v[2] == route])
 
     gen = departs(paper_files.route_files[0])
     ref = departs(reference_dir / "sumo" / "intersection2.rou.xml")
-    assert len(gen) == len(ref)
-    assert stats.ks_2samp(gen, ref).pvalue > 0.001
+    assert len(gen) == len(ref) == SPEC_COUNTS[vtype][route]
+    assert stats.ks_2samp(gen, ref).pvalue > 0.05
     assert gen.min() >= 0 and gen.max() <= 3600
+
+
+def test_build_scenario__heavy_totals_per_axis_equal_spec2(paper_files):
+    gen = _vehicles(paper_files.route_files[0])
+    for axis, routes, total, bus_pct, truck_pct in (
+        ("EW", {"e_to_w", "w_to_e", "e_to_n", "w_to_s"}, 1204, 12.0, 7.6),
+        ("NS", {"n_to_s", "s_to_n", "n_to_w", "s_to_e"}, 655, 14.0, 9.8),
+    ):
+        types = collections.Counter(v[1] for v in gen if v[2] in routes)
+        assert types.total() == total, axis
+        assert 100 * types["bus"] / total == pytest.approx(bus_pct, abs=0.05), axis
+        assert 100 * types["truck"] / total == pytest.approx(truck_pct, abs=0.05), axis
+    lanes = {v[4] for v in gen if v[1] != "car"}
+    assert lanes == {"1"}  # SPEC 2: heavy vehicles depart on lane 1
 
 
 def test_route_xml__deterministic_and_cached(paper_files, tmp_path):
@@ -151,3 +183,101 @@ def test_build_scenario__user_files_checked_against_scenario(reference_dir):
     bad = dataclasses.replace(sc, signal=dataclasses.replace(sc.signal, tls_id="west"))
     with pytest.raises(ValueError, match="tls_id 'west'"):
         build_scenario(bad)
+
+
+def _profile(weights, shape=1.0, edges=None):
+    edges = edges or tuple(float(e) for e in np.linspace(0, 3600, len(weights) + 1))
+    return Profile("p", edges, tuple(float(w) for w in weights), shape)
+
+
+def _departures(profile, n, seed=1):
+    demand = Demand(3600.0, ((0.0, 1.0),), 2, seed, (), ())
+    return stream_departures(demand, Stream("r", "bus", n, 1, profile=profile), 0)
+
+
+def test_profile_inverse__inverts_cdf_and_skips_empty_bins():
+    p = _profile([2, 0, 1, 0, 3], edges=(0.0, 100.0, 200.0, 500.0, 600.0, 1000.0))
+    u = np.linspace(0, 1, 1001)[:-1]
+    t = profile_inverse(p, u)
+    np.testing.assert_allclose(profile_cdf(p, t), u, atol=1e-12)
+    empty = ((t > 100) & (t < 200)) | ((t > 500) & (t < 600))
+    assert not empty.any()
+    # brute force: the first grid time whose cumulative weight reaches u
+    grid = np.linspace(0, 1000, 100_001)
+    brute = grid[np.searchsorted(profile_cdf(p, grid), u[1::37])]
+    np.testing.assert_allclose(t[1::37], brute, atol=0.02)
+
+
+def test_stream_departures__profile_shape1_is_poisson_with_its_intensity():
+    p = _profile([1, 4, 2, 0, 3])
+    t = _departures(p, 4000)
+    assert np.all(np.diff(t) >= 0) and t.min() >= 0 and t.max() <= 3600
+    assert stats.kstest(t, lambda x: profile_cdf(p, x)).pvalue > 0.01
+    counts, _ = np.histogram(t, np.asarray(p.edges))
+    assert counts[3] == 0
+    # Poisson: spacings in the profile's time are exponential (coefficient of variation 1)
+    d = np.diff(profile_cdf(p, t))
+    assert d.std() / d.mean() == pytest.approx(1.0, abs=0.05)
+
+
+@pytest.mark.parametrize("shape", [0.5, 2.0, 6.0])
+def test_stream_departures__profile_gaps_are_gamma_of_its_shape(shape):
+    p = _profile([1, 4, 2, 3], shape=shape)
+    d = np.diff(profile_cdf(p, _departures(p, 4000)))
+    assert stats.kstest(d / d.mean(), stats.gamma(shape, scale=1 / shape).cdf).pvalue > 0.01
+
+
+def test_stream_departures__profile_deterministic_per_seed():
+    p = _profile([1, 2, 3])
+    np.testing.assert_array_equal(_departures(p, 50, seed=3), _departures(p, 50, seed=3))
+    assert not np.array_equal(_departures(p, 50, seed=3), _departures(p, 50, seed=4))
+
+
+def _paper_table() -> dict:
+    with open(SCENARIO_DIR / "paper.toml", "rb") as f:
+        return tomllib.load(f)
+
+
+def _bad_profile(edit):
+    table = _paper_table()
+    edit(table["demand"])
+    with pytest.raises(ScenarioError) as err:
+        parse_scenario(table, "paper.toml")
+    return str(err.value)
+
+
+def test_parse_scenario__paper_streams_carry_their_fitted_profiles():
+    sc = load_scenario("paper")
+    heavy = [s for s in sc.demand.streams if s.base_headway is None]
+    assert sorted((s.vtype, s.route) for s in heavy) == sorted(HEAVY)
+    for s in heavy:
+        assert s.profile.name == f"{s.vtype}_{s.route}"
+        assert sum(s.profile.weights) == s.count  # the published file's counts per bin
+        assert s.profile.edges[0] == 0 and s.profile.edges[-1] == sc.demand.end
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda d: d["streams"][8].update(profile="nope"),
+         r"paper.toml: demand.streams\[8\].profile: unknown profile 'nope'"),
+        (lambda d: d["streams"][0].update(profile="bus_e_to_w"),
+         r"demand.streams\[0\].profile: a deterministic stream"),
+        (lambda d: d["profiles"]["bus_e_to_w"].update(edges=[0, 360, 360, 3600], weights=[1, 2, 3]),
+         r"demand.profiles.bus_e_to_w.edges: bin edges must increase"),
+        (lambda d: d["profiles"]["bus_e_to_w"].update(edges=[0, 4000], weights=[1]),
+         r"demand.profiles.bus_e_to_w.edges: bin edges must lie in \[0, demand.end"),
+        (lambda d: d["profiles"]["bus_e_to_w"].update(weights=[1, 2]),
+         r"demand.profiles.bus_e_to_w.weights: 2 weights for 10 bins"),
+        (lambda d: d["profiles"]["bus_e_to_w"].update(weights=[0] * 10),
+         r"demand.profiles.bus_e_to_w.weights: at least one weight must be > 0"),
+        (lambda d: d["profiles"]["bus_e_to_w"].update(weights=[-1] + [1] * 9),
+         r"paper.toml: demand.profiles.bus_e_to_w.weights\[0\]: Expected `float` >= 0"),
+        (lambda d: d["profiles"]["bus_e_to_w"].update(shape=0),
+         r"paper.toml: demand.profiles.bus_e_to_w.shape: Expected `float` > 0"),
+        (lambda d: d["profiles"]["bus_e_to_w"].update(bins=3),
+         r"paper.toml: demand.profiles.bus_e_to_w: Object contains unknown field `bins`"),
+    ],
+)  # fmt: skip
+def test_parse_scenario__bad_profile_names_file_and_field(edit, message):
+    assert re.search(message, _bad_profile(edit))
