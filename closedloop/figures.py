@@ -52,11 +52,38 @@ def figure_bars(runs: pd.DataFrame, path: Path) -> None:
     _save_png(fig, path)
 
 
-def _cumulative(ticks: pd.DataFrame, value: str) -> pd.DataFrame:
-    """Per (controller, seed): the cumulative `value` at each decision time."""
+CARRY_NOTE = (
+    "Runs end when the network is empty (their lengths differ); a finished run's last value is "
+    "carried forward to the last decision time of the scenario, so the mean does not drop when "
+    "the first runs end."
+)
+CAPTIONS = {
+    "fig_idle_co2.png": "Mean per-tick idle and total CO2 per scenario, ± 1 std over seeds.",
+    "fig_s4_cumulative_idle.png": "Cumulative idle in S4 (mean ± 1 std over seeds; the accident "
+    "window shaded). " + CARRY_NOTE,
+    "fig_cumulative_switches.png": "Cumulative switches in S2 and S4 (mean ± 1 std over seeds). "
+    + CARRY_NOTE,
+}
+
+
+def cumulative_curves(ticks: pd.DataFrame, value: str) -> pd.DataFrame:
+    """Per (controller, time): mean and std over seeds of the cumulative `value`, on the union of
+    the decision times of `ticks` (one scenario). A run that has ended holds its last cumulative
+    value up to the common end (its total still counts); before its first tick it has none."""
     t = ticks.sort_values(["controller", "seed", "time"]).copy()
     t["cum"] = t.groupby(["controller", "seed"])[value].cumsum()
-    return t
+    times = np.sort(t["time"].unique())
+    rows = []
+    for c, g in t.groupby("controller"):
+        wide = g.pivot(index="time", columns="seed", values="cum").reindex(times).ffill()
+        rows.append(
+            pd.DataFrame(
+                {"controller": c, "time": times, "mean": wide.mean(axis=1).to_numpy(),
+                 "std": wide.std(axis=1, ddof=1).fillna(0.0).to_numpy(),
+                 "n": wide.notna().sum(axis=1).to_numpy()}
+            )
+        )  # fmt: skip
+    return pd.concat(rows, ignore_index=True)
 
 
 def figure_cumulative(
@@ -66,16 +93,12 @@ def figure_cumulative(
     if sc.empty:
         ax.set_title(f"S{scenario}: no data")
         return
-    cum = _cumulative(sc, value)
-    for c, g in cum.groupby("controller"):
-        stats_ = g.groupby("time")["cum"].agg(["mean", "std"]).fillna(0.0)
-        ax.plot(stats_.index, stats_["mean"], label=c)
-        ax.fill_between(
-            stats_.index, stats_["mean"] - stats_["std"], stats_["mean"] + stats_["std"], alpha=0.2
-        )
+    for c, g in cumulative_curves(sc, value).groupby("controller"):
+        ax.plot(g["time"], g["mean"], label=c)
+        ax.fill_between(g["time"], g["mean"] - g["std"], g["mean"] + g["std"], alpha=0.2)
     if window is not None:
         ax.axvspan(*window, color="red", alpha=0.1, label="accident window")
-    ax.set_xlabel("simulation time (s)")
+    ax.set_xlabel("simulation time (s); ended runs held at their total")
     ax.set_ylabel(ylabel)
     ax.set_title(f"S{scenario}")
     ax.legend(fontsize=8)

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from closedloop.figures import write_figures
+from closedloop.figures import CAPTIONS, write_figures
 from closedloop.files import atomic_write
 from closedloop.metrics import METRIC_NAMES
 from closedloop.protocol import REPO_ROOT
@@ -182,7 +182,7 @@ def write_report(runs: pd.DataFrame, ticks: pd.DataFrame, out: Path, cfg: Any) -
         "",
         "## Figures",
         "",
-        *[f"![{f}]({f})" for f in figures],
+        *[f"![{f}]({f})\n\n{CAPTIONS.get(f, '')}\n" for f in figures],
     ]
     truncated = runs[runs["truncated"].fillna(False).astype(bool)] if "truncated" in runs else []
     if len(truncated):
