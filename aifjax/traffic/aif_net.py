@@ -4,8 +4,9 @@ network (`aifjax.traffic.aif_net_fit`, fitted by `closedloop.netfit`).
 Per light, one factor per green phase p (the demand that phase serves), K congestion levels each:
 
 - Observation o_p = the phase's lane measurements summed over the lanes it serves (its features:
-  detected count, RESCO queue, wait, ...), o_p | s_p = j ~ N(mu_j, Sigma_j), one likelihood per
-  map (SPEC 6.1's Gaussian form, through the sensor channel).
+  RESCO queue, wait, detected count, ...), o_p | s_p = j ~ N(mu_j, Sigma_j), one likelihood per
+  map (SPEC 6.1's Gaussian form, through the sensor channel); level j = a bin of the phase's
+  queue (or count) in the recorded ticks.
 - Transitions per factor conditioned on its phase's fate at a decision from the shown green c to
   the chosen green a (`aif_net_fit.transition_condition`): green (stays), entering (RESCO's yellow
   first, then green), leaving (yellow, then red), red. So a switch's yellow cost is in the model:
@@ -15,8 +16,9 @@ Per light, one factor per green phase p (the demand that phase serves), K conges
 - Policies: each first action (or each of the P^depth prefixes) followed by the greedy
   continuation to the horizon (`aifjax.rollout.greedy_rollout`); at each step, from the belief b
   (P, K) and the current green c (carried along the rollout), G_a = -(PV_a + lambda EV_a) by
-  `aifjax.efe.one_step_efe` with PV weighted by the phases' load shares (observed counts, then
-  expected counts) or equally; phases that are padding or serve no observed lane are never chosen.
+  `aifjax.efe.one_step_efe` with PV weighted by the phases' load shares (the observed label
+  measurement, then its expectation under the predicted belief) or equally; phases that are
+  padding or serve no observed lane are never chosen.
 - Online (`make_aif_net_online`): the transition concentrations are carried in the state, start
   at ``strength`` x the fitted kernel, and learn from the agent's own posteriors around each
   decision (`aifjax.learning.learn_transitions` per factor, with its condition as the action,
@@ -52,7 +54,7 @@ from aifjax.traffic.aif_net_config import (
 from aifjax.traffic.aif_net_fit import transition_condition
 from aifjax.traffic.controller import Controller
 from aifjax.traffic.network import LaneObs, PhasePlan
-from aifjax.types import Model
+from aifjax.types import EFEComponents, Model
 
 Array = jax.Array
 NUM_CONDITIONS = 4
@@ -67,7 +69,7 @@ class AifNetParams(NamedTuple):
     served: Array  # (P, N) 1 where phase p serves observed lane n
     choice: Array  # (P,) bool the agent may pick the phase
     yellow: Array  # (P, P) bool the switch i -> j shows a yellow
-    state_load: Array  # (K,) mean detected count of each level
+    state_load: Array  # (K,) mean label measurement (queue) of each level
 
 
 class AifNetState(NamedTuple):
@@ -101,11 +103,49 @@ def _conditions(current: Array, yellow: Array, num: int) -> Array:
 
 def score_fn(lam: float, weights: str):
     """The one-step ScoreFn of the rollout: params (model, transitions (P, C, K, K), yellow,
-    choice, state_load), belief (P, K), aux (current green (), loads (P,))."""
+    choice, state_load), belief (P, K), aux (current green () as a float, loads (P,)).
+
+    Each factor's one-step terms are computed once per condition, by the core's `one_step_efe`
+    on the factor alone with the C conditions as its actions (PV_fc, EV_fc, q_fc), and an action
+    a takes from factor f the terms of f's condition under a: G_a = -(sum_f w_f PV_f,c(a,f)
+    + lambda sum_f EV_f,c(a,f)), the same as predicting every factor through its kernel under a,
+    at C x F one-factor predictions a step instead of A x F gathered kernels."""
+
+    def per_factor(model_f: Model, belief_f: Array):
+        one = jax.tree.map(lambda x: x[None], model_f)  # a one-factor model, actions = conditions
+        w = jnp.ones((1,), belief_f.dtype)
+        comps, q = one_step_efe(one, belief_f[None], w, lam)
+        return comps.pv, comps.ev, q[:, 0]  # (C,), (C,), (C, K)
 
     def score(params, belief: Array, aux) -> OneStep:
         model, trans, yellow, choice, state_load = params
         current, loads = aux  # the green as a float: the rollout selects carries by sums
+        current = current.astype(jnp.int32)
+        n = belief.shape[0]
+        pick = jax.nn.one_hot(_conditions(current, yellow, n), NUM_CONDITIONS, dtype=belief.dtype)
+        pv_fc, ev_fc, q_fc = jax.vmap(per_factor)(model._replace(transitions=trans), belief)
+        if weights == "load":
+            w = load_shares(jnp.where(choice, loads, 0.0))
+        else:
+            w = choice / jnp.maximum(jnp.sum(choice), 1)
+        pv = jnp.einsum("afc,fc->a", pick, pv_fc * w.astype(belief.dtype)[:, None])
+        ev = jnp.einsum("afc,fc->a", pick, ev_fc)
+        g = jnp.where(choice, -(pv + lam * ev), jnp.inf)
+        q = jnp.einsum("afc,fck->afk", pick, q_fc)
+        nxt = (jnp.arange(n, dtype=belief.dtype), q @ state_load)
+        return OneStep(g=g, components=EFEComponents(pv=pv, ev=ev, g=g), next_belief=q,
+                       next_aux=nxt)  # fmt: skip
+
+    return score
+
+
+def score_fn_gathered(lam: float, weights: str):
+    """`score_fn` by gathering each action's kernels (A, F, K, K) (the direct form; a test
+    oracle)."""
+
+    def score(params, belief: Array, aux) -> OneStep:
+        model, trans, yellow, choice, state_load = params
+        current, loads = aux
         current = current.astype(jnp.int32)
         n = belief.shape[0]
         cond = _conditions(current, yellow, n)  # (A, F)
@@ -124,7 +164,10 @@ def score_fn(lam: float, weights: str):
 
 
 def make_aif_net(
-    online: bool = False, settings: AifNetSettings | str | Path | None = None
+    online: bool = False,
+    settings: AifNetSettings | str | Path | None = None,
+    *,
+    gathered: bool = False,
 ) -> Controller:
     """The network AIF controller for one light; params `AifNetParams`, state `AifNetState`.
 
@@ -135,7 +178,7 @@ def make_aif_net(
     names = tuple(settings.fit.features)
     ms, on = settings.model, settings.online
     config = RolloutConfig(horizon=ms.horizon, gamma=ms.gamma, lagged=False)
-    score = score_fn(ms.lam, ms.weights)
+    score = (score_fn_gathered if gathered else score_fn)(ms.lam, ms.weights)
     label = settings.fit.label
     count_dim = names.index(label) if label in names else None
 

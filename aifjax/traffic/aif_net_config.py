@@ -50,7 +50,7 @@ class ModelSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
 class OnlineSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     strength: Annotated[float, msgspec.Meta(gt=0.0)] = 50.0
-    lr: NonNeg = 1.0
+    lr: NonNeg = 0.25
     forget: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.999
 
 

@@ -1,8 +1,9 @@
 """Learning the network AIF's generative model from labelled ticks (offline numpy, no I/O).
 
 A sample is one (light l, green phase p, tick t): its feature vector o (the phase's summed lane
-measurements, `aif_net.phase_features`) and its detected count n. Its level is the count bin
-j with edges[j] <= n < edges[j + 1] (quantile edges or given ones, `FitSettings.bins`).
+measurements, `aif_net.phase_features`) and its label measurement n (`FitSettings.label`: the
+phase's RESCO queue or detected count, summed the same way). Its level is the bin j with
+edges[j] <= n < edges[j + 1] (quantile edges or given ones, `FitSettings.bins`).
 
 - Likelihood, shared by every factor of the map: one Gaussian per level, the sample mean and
   covariance of the samples of that level (`aifjax.fitting.fit_gaussians`) plus a ridge; a level
@@ -109,14 +110,14 @@ def fit_network_model(
 
     Args:
       features: per run (T, L, P, O) each phase's feature vector at each tick.
-      counts: per run (T, L, P) each phase's detected count (the level label).
+      counts: per run (T, L, P) each phase's label measurement (binned into its level).
       phases: per run (T, L) the green shown at each tick (-1: none).
       valid: (L, P) bool the real (and observed) phases.
       yellow: (L, P, P) bool whether the switch i -> j shows a yellow.
-      count_dim: the feature index of the count (for shifting a borrowed level), or None.
+      count_dim: the feature index of the label (for shifting a borrowed level), or None.
 
     Returns a dict of: edges (K + 1,), means (K, O), covs (K, O, O), initial (K,) the pooled
-    level frequencies, state_load (K,) the mean count of each level, counts (L, P, C, K, K) the
+    level frequencies, state_load (K,) the mean label of each level, counts (L, P, C, K, K) the
     counted level changes, transitions (L, P, C, K, K) the posterior means, samples ().
     """
     valid = np.asarray(valid, bool)

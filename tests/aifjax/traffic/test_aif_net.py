@@ -7,7 +7,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from aifjax.traffic.aif_net import AifNetState, light_params, make_aif_net, phase_features
+from aifjax.traffic.aif_net import (
+    AifNetState,
+    light_params,
+    make_aif_net,
+    phase_features,
+    score_fn,
+    score_fn_gathered,
+)
 from aifjax.traffic.aif_net_config import AifNetConfigError, AifNetSettings, load_settings
 from aifjax.traffic.aif_net_fit import ENTER, GREEN, LEAVE, RED, fit_network_model
 from aifjax.traffic.aif_net_fit import transition_condition as cond_of
@@ -190,3 +197,19 @@ def test_settings__errors_name_the_file_and_field(tmp_path):
     with pytest.raises(AifNetConfigError, match="speed"):
         load_settings(bad)
     assert load_settings().fit.levels == 6
+
+
+def test_score_fn__condition_basis_equals_gathering_every_actions_kernels():
+    rng = np.random.default_rng(4)
+    settings = load_settings()
+    _, params = _params(settings, rng)
+    p0 = jax.tree.map(lambda x: jnp.asarray(x)[0], params)
+    sp = (p0.model, p0.transitions, p0.yellow, p0.choice, p0.state_load)
+    belief = jnp.asarray(rng.dirichlet(np.ones(6), size=3))
+    for current in (0.0, 2.0, -1.0):
+        aux = (jnp.asarray(current), jnp.asarray([3.0, 0.0, 5.0]))
+        for weights in ("load", "equal"):
+            a = score_fn(0.5, weights)(sp, belief, aux)
+            b = score_fn_gathered(0.5, weights)(sp, belief, aux)
+            for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+                np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12)
