@@ -45,7 +45,10 @@ class RunOutput:
 
 
 def sensor_for(scenario: Scenario) -> SensorConfig:
-    """SPEC 3 sensor constants with the scenario's occlusion toggle (weather comes per tick)."""
+    """SPEC 3 sensor constants with the scenario's occlusion toggle (weather comes per tick);
+    with the scenario's noise off, clean detectors: every vehicle is detected (p = 1)."""
+    if not getattr(scenario.disturbances, "noise", True):
+        return SensorConfig(p_min=1.0, p_max=1.0, occlusion=False)
     return SensorConfig(occlusion=bool(scenario.disturbances.occlusion))
 
 

@@ -62,16 +62,17 @@ def merged(jobs: Sequence[Job]) -> list[Job]:
 
 
 def execute_local(
-    cfg: SweepConfig, jobs: Sequence[Job], hashes: dict[Cell, str], sink: Sink
+    cfg: SweepConfig, jobs: Sequence[Job], hashes: dict[Cell, str], sink: Sink, **pool_options
 ) -> None:
-    """Every job in one pool of cfg.workers workers (its scenario switched between jobs)."""
+    """Every job in one pool of cfg.workers workers (its scenario switched between jobs);
+    ``pool_options``: further `SumoPool` options (e.g. per_second)."""
     pool: SumoPool | None = None
     where: tuple[str, int] | None = None
     try:
         for job in merged(jobs):
             scenario = scenario_for(cfg, job.scenario, job.map)
             if pool is None:
-                pool = SumoPool(scenario, cfg.workers, max_time=cfg.max_time)
+                pool = SumoPool(scenario, cfg.workers, max_time=cfg.max_time, **pool_options)
             elif (job.map, job.scenario) != where:
                 pool.set_scenario(scenario)
             where = (job.map, job.scenario)

@@ -106,4 +106,13 @@ def explain(path: str, seed: int, time: float, controller_name: str, model_path:
         "(negative favours NS green)"
     )
     lines.append(f"decided by: {who}")
+    # the first step against the rest of the rollout: which one the decision follows
+    lam = float(tr["lam"])
+    g_first = -(tr["pv_first"] + lam * tr["ev_first"])
+    d_first = float(g_first[0] - g_first[1])
+    d_rest = float(tr["G"][0] - tr["G"][1]) - d_first
+    lines.append(
+        f"first step: G(NS) - G(EW) = {d_first:+.5f}; the continuation after it: {d_rest:+.5f} "
+        f"({'it overrides the first step' if d_first * (d_first + d_rest) < 0 else 'it agrees'})"
+    )
     return "\n".join(lines)
