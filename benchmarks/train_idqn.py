@@ -54,7 +54,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             )  # fmt: skip
     except KeyboardInterrupt:
         state = out / "state.ckpt"
-        kept = f"{state} keeps the last checkpoint" if state.exists() else "no checkpoint yet"
+        kept = (
+            f"{state} keeps the last checkpoint"
+            if state.exists()
+            else "no checkpoint yet (a rerun starts over)"
+        )
         print(f"\ntrain_idqn: interrupted; {kept}; rerun the same command to resume",
               file=sys.stderr)  # fmt: skip
         return 130
