@@ -47,12 +47,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(
                 f"{name:>12s} {c:>14s}: {r['lights']:2d} lights x {args.rows} rows, call "
                 f"{1e6 * r['call_s']:8.1f} us, {1e6 * r['per_light_decision_s']:6.2f} us per "
-                f"light-decision (compile {r['compile_s']:.2f} s)"
+                f"light-decision, CPU {1e6 * r['cpu_s']:8.1f} us per call (compile "
+                f"{r['compile_s']:.2f} s)"
             )
     by = {(r["map"], r["controller"]): r for r in results}
     for c in args.controllers:
         ratio = by[(args.map, c)]["call_s"] / by[(args.reference, c)]["call_s"]
-        print(f"{c}: call on {args.map} / on {args.reference} = {ratio:.2f}")
+        cpu = by[(args.map, c)]["cpu_s"] / by[(args.reference, c)]["cpu_s"]
+        print(f"{c}: call on {args.map} / on {args.reference} = {ratio:.2f} (CPU time {cpu:.2f})")
     fitted = [c for c in args.controllers if registry.registration(c).network_source == "fitted"]
     for j in args.junction if fitted else ():
         r = time_junction(j, args.rows, args.repeats)
@@ -61,11 +63,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(
             f"{'junction':>12s} {j:>14s}: 1 light x {args.rows} rows, call "
             f"{1e6 * r['call_s']:8.1f} us, {1e6 * r['per_light_decision_s']:6.2f} us per "
-            f"light-decision (compile {r['compile_s']:.2f} s)"
+            f"light-decision, CPU {1e6 * r['cpu_s']:8.1f} us per call (compile "
+            f"{r['compile_s']:.2f} s)"
         )
         for c in fitted:
-            per = by[(args.map, c)]["per_light_decision_s"] / r["per_light_decision_s"]
-            print(f"{c}: per light-decision on {args.map} / {j} per junction decision = {per:.3f}")
+            net = by[(args.map, c)]
+            per = net["per_light_decision_s"] / r["per_light_decision_s"]
+            cpu = (net["cpu_s"] / (args.rows * net["lights"])) / (r["cpu_s"] / args.rows)
+            print(f"{c}: per light-decision on {args.map} / {j} per junction decision = "
+                  f"{per:.3f} (CPU time {cpu:.3f})")  # fmt: skip
     first = args.controllers[0]
     ratio = by[(args.map, first)]["call_s"] / by[(args.reference, first)]["call_s"]
     if args.json:

@@ -18,6 +18,19 @@ from closedloop.network import NetworkWiring
 from perf.timing import time_jax
 
 
+def cpu_per_call(fn, args, repeats: int) -> float:
+    """CPU seconds (all of this process's threads) per call over ``repeats`` calls: on a shared,
+    oversubscribed machine the wall time of a call depends on the other processes, its CPU time
+    much less."""
+    import time
+
+    jax.block_until_ready(fn(*args))
+    t0 = time.process_time()
+    for _ in range(repeats):
+        jax.block_until_ready(fn(*args))
+    return (time.process_time() - t0) / repeats
+
+
 def random_batch(plans, rows: int, seed: int = 0) -> SimpleNamespace:
     """A plausible NetTickBatch of ``rows`` fresh ticks for the plans' lights (padded shapes)."""
     rng = np.random.default_rng(seed)
@@ -69,6 +82,7 @@ def time_decision(
         "lights": len(plans),
         "rows": rows,
         "call_s": call,
+        "cpu_s": cpu_per_call(decide, args, repeats),
         "per_light_decision_s": call / (rows * len(plans)),
         "compile_s": compile_s,
     }
@@ -88,13 +102,15 @@ def time_junction(name: str, rows: int, repeats: int = 50) -> dict[str, float]:
     )
     keys = jax.random.split(jax.random.key(0), rows)
     states = jax.vmap(lambda _: init(params))(jnp.arange(rows))
-    compile_s, (median_us, _) = time_jax(step, (keys, params, states, obs), repeats)
+    args = (keys, params, states, obs)
+    compile_s, (median_us, _) = time_jax(step, args, repeats)
     call = median_us * 1e-6
     return {
         "controller": name,
         "lights": 1,
         "rows": rows,
         "call_s": call,
+        "cpu_s": cpu_per_call(step, args, repeats),
         "per_light_decision_s": call / rows,
         "compile_s": compile_s,
     }
