@@ -82,7 +82,11 @@ def test_sweep__command_writes_results_and_resumes_skipping_finished_runs(tmp_pa
     assert sorted(runs.seed) == [1, 2]
     assert (runs.status == "ok").all()
     assert runs.n_ticks.between(355, 375).all()
-    assert (runs.trip_teleports == 0).all() and (runs.sumo_version == "1.25.0").all()
+    # teleports are off: a vehicle is teleported only after a collision (rule_based S1 seed 2 of
+    # the generated scenario has one; the published routes too, in 2 of seeds 1-20)
+    assert (runs.trip_teleports == runs.trip_collisions).all()
+    assert (runs.trip_teleports_jam == 0).all()
+    assert (runs.sumo_version == "1.25.0").all()
     ticks = pd.read_parquet(out / "ticks.parquet")
     assert len(ticks) == runs.n_ticks.sum()
     assert set(ticks.phase.unique()) <= {0, 2}
