@@ -11,6 +11,7 @@ fitted (`aifjax.traffic.aif_net_fit`); one line is printed.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from pathlib import Path
@@ -63,8 +64,6 @@ def data_facts(scenario, settings: AifNetSettings, detection_m: float) -> dict[s
 def record_ticks(scenario, settings: AifNetSettings, detection_m: float) -> list[dict]:
     """Per seed the delivered ticks (`SumoPool.ticks`: (T, L, N) lane fields, (T, L) phase) of
     the behaviour controller on the map, S0 (clean detectors), one worker per seed."""
-    import dataclasses
-
     fit = settings.fit
     sc = scenario.with_disturbances("S0")
     max_time = None
