@@ -109,7 +109,11 @@ def test_sweep__command_writes_results_and_resumes_skipping_finished_runs(tmp_pa
     assert "2 runs (1 already done)" in err
     assert (store.runs_dir / f"{keys[0]}.json").stat().st_mtime_ns == mtime
     assert json.loads((store.runs_dir / f"{keys[0]}.json").read_text()) == kept
-    assert json.loads((store.runs_dir / f"{keys[1]}.json").read_text()) == lost
+    redone = json.loads((store.runs_dir / f"{keys[1]}.json").read_text())
+    timing = ("decide_s", "light_decisions")  # wall-clock measurements, not results
+    assert {k: v for k, v in redone.items() if k not in timing} == {
+        k: v for k, v in lost.items() if k not in timing
+    }
     assert not list((tmp_path / "tmp").glob("sumo_bridge_pool_*"))
 
 
