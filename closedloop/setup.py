@@ -125,7 +125,10 @@ def _made_network(name: str, scenario: Scenario, map_name: str) -> tuple[Control
 
         source = fitted_model(name, scenario)
     controller, params = registry.make(name, plans=plans, checkpoint=source)
-    return controller, params, config_hash(name, _facts(name), [source.read_bytes().hex()])
+    # A fitted file is named by the content hash of all it was fitted from (its bytes carry zip
+    # timestamps, so a refit of the same data would otherwise rerun the cells).
+    content = source.stem if reg.network_source == "fitted" else source.read_bytes().hex()
+    return controller, params, config_hash(name, _facts(name), [content])
 
 
 def _facts(name: str) -> dict[str, Any]:
