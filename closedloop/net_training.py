@@ -192,8 +192,8 @@ def train(
 
     def save() -> None:
         meta = {"run": run_id, "next_episode": next_episode, "curve": curve, "wall_s": wall()}
+        write_curve_csv(out / "curve.csv", curve)  # first: state.ckpt is what a resume reads
         atomic_write(state_path, dqn.checkpoint_to_bytes(cfg, _state(learner), meta))
-        write_curve_csv(out / "curve.csv", curve)
 
     sensor = sensor_for(sc)
     noise = bool(getattr(sc.disturbances, "noise", True))

@@ -81,7 +81,7 @@ def test_subprocess__sigterm_then_resume(resco_dir, tmp_path, tiny_config):
     lines = [ln for ln in err.splitlines() if ln.startswith("train_idqn: interrupted")]
     assert lines == [f"train_idqn: interrupted; {out / 'state.ckpt'} keeps the last checkpoint; "
                      "rerun the same command to resume"]  # fmt: skip
-    saved = len(_rows(out / "curve.csv"))
+    saved = dqn.checkpoint_config((out / "state.ckpt").read_bytes())[1]["next_episode"]
     assert 1 <= saved < 12
     again = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=180)
     assert again.returncode == 0, again.stderr
