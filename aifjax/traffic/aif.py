@@ -26,8 +26,17 @@ prior, ``rescale``, ``guards``; ``lagged`` is the continuation's choice), ``load
 holds this tick's observed shares along the rollout, ``gamma`` replaces the model's discount and
 ``switch_cost`` c moves the direction given green by a switch with (1 - c) T_green + c T_red in
 that predicted step. With the paper's differences (own weights, information gain, exact filtering,
-expected loads, no switch cost) the scoring is the core's ``load_score_fn``; otherwise it is
+no switch cost) the scoring is the core's: ``load_score_fn`` with expected loads,
+``model_score_fn`` with the observed shares held (unless rescaled); otherwise it is
 ``aif_reference``'s one-step score with these settings and the raw Eq. 7 preference.
+
+The continuation's default is greedy at the current belief (``lagged=False``). With the
+published lag (``lagged=True``, the default until 2026-12-16) the junction gridlocks: the action at
+step 1 is the step-0 argmin for both first actions, which sets the two rollouts out of phase in the
+model's period-4 cycle; the model maps 0 and 3 vehicles to the same state, so after the first step
+the expected-count shares no longer say which direction is waiting, the continuation outweighs the
+first step, and the same observation gives the same decision every tick (README, "The
+controllers"). Holding the observed shares (``loads="observed"``) also removes it.
 
 The information gain uses the Kolchinsky-Tracey pairwise-distance estimator of ``aifjax.epistemic``
 (its pairwise kernel is constant for the model, computed once per step call outside the scans).
@@ -43,7 +52,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from aifjax.efe import load_score_fn, load_shares, one_step_efe
+from aifjax.efe import load_score_fn, load_shares, model_score_fn, one_step_efe
 from aifjax.filtering import log_infer_states, log_predict_model
 from aifjax.rollout import OneStep, greedy_rollout
 from aifjax.traffic.aif_reference import (
@@ -78,15 +87,21 @@ class PaperState(NamedTuple):
     last_action: Array  # () int32 the previous decision (the light shown; EW green at t = 0)
 
 
-def _uses_core(settings: PaperSettings) -> bool:
-    """The paper's differences: the core's ``load_score_fn`` scores the rollout."""
-    return (
+def _core_scoring(settings: PaperSettings) -> str | None:
+    """Which core ScoreFn scores the rollout with the paper's differences: ``load_score_fn``
+    (loads carried as expected counts) or ``model_score_fn`` (the observed shares held); None:
+    the settings' own (``settings_score_fn``)."""
+    paper = (
         settings.weights == "own"
         and settings.ev == "info_gain"
         and not settings.guards
-        and settings.loads == "expected"
         and settings.switch_cost == 0.0
     )
+    if not paper:
+        return None
+    if settings.loads == "expected":
+        return "load"
+    return None if settings.rescale else "model"
 
 
 def _switch_transitions(trans: Array, cost: float) -> Array:
@@ -143,7 +158,7 @@ def make_aif(
     if not isinstance(cycle, bool):
         raise ValueError(f"aif: cycle must be a bool, got {cycle!r}")
     config = controller_rollout(horizon, cycle, cfg.lagged)
-    core = _uses_core(cfg)
+    core = _core_scoring(cfg)
     prefixes = jnp.asarray(
         np.array(np.meshgrid(*[[0, 1]] * depth, indexing="ij")).reshape(depth, -1).T, jnp.int32
     )  # (P, k), lexicographic: the first half starts with NS
@@ -170,10 +185,14 @@ def make_aif(
         loads = jnp.asarray(obs.count).astype(post.dtype)
         gamma = params.gamma if cfg.gamma is None else jnp.asarray(cfg.gamma, post.dtype)
         discounts = gamma ** jnp.arange(horizon)  # gamma is a model leaf, not structure
-        if core:
+        if core == "load":
             score = load_score_fn(params.lam, rescale=rescale)
             score_params = (model, params.means[:, 0])  # the load of a state: its mean count
             aux = loads
+        elif core == "model":
+            score = model_score_fn(params.lam)
+            score_params = (model, load_shares(loads))  # this tick's shares, held
+            aux = None
         else:
             score = settings_score_fn(cfg)
             l = model.log_preference[0]  # Eq. 7 (the same for both directions)
@@ -194,7 +213,7 @@ def make_aif(
         best = jnp.stack([jnp.argmin(g[:half]), half + jnp.argmin(g[half:])])  # per first action
         g_a, pv_a, ev_a = g[best], pv[best], ev[best]
         action = jnp.where(g_a[0] <= g_a[1], ACTION_NS_GREEN, ACTION_EW_GREEN).astype(jnp.int32)
-        if core:
+        if core is not None:
             first, predicted = one_step_efe(
                 model, post, load_shares(loads), params.lam, "dot", rescale
             )

@@ -145,9 +145,10 @@ class PaperSettings(Differences):
     weights: str = "own"
     ev: str = "info_gain"
     rescale: bool = False
-    lagged: bool = True
+    lagged: bool = False  # True (the published continuation) gridlocks: see aifjax.traffic.aif
     guards: bool = False
     carried_prior: bool = False
+    loads: str = "expected"
     horizon: int = 500
     depth: int = 1
     gamma: float | None = None

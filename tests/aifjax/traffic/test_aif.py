@@ -127,8 +127,9 @@ def test_step__matches_numpy_brute_force(model, depth, rescale, estimator):
     nm = _np_model(model)
     div = nm[4] if estimator == "kl" else nm[5]
     controller = get_controller(
-        "aif", horizon=horizon, depth=depth, rescale=rescale, mi_estimator=estimator
-    )
+        "aif", horizon=horizon, depth=depth, rescale=rescale, mi_estimator=estimator,
+        lagged=True,  # the numpy oracle's continuation
+    )  # fmt: skip
     step = jax.jit(controller.step)
     state = controller.init(model)
     with np.errstate(divide="ignore"):

@@ -26,13 +26,13 @@ PUBLISHED = dict(
     carried_prior=True, loads="expected",
 )  # fmt: skip
 PAPER = dict(
-    weights="own", ev="info_gain", rescale=False, lagged=True, guards=False,
+    weights="own", ev="info_gain", rescale=False, lagged=False, guards=False,
     carried_prior=False, loads="expected",
 )  # fmt: skip
 # one change each, from the published code toward the paper and back
 TO_PAPER = [("weights", "own"), ("ev", "info_gain"), ("rescale", False), ("lagged", False),
             ("guards", False), ("carried_prior", False), ("loads", "observed")]  # fmt: skip
-TO_CODE = [("weights", "crossed"), ("ev", "kl_prior"), ("rescale", True), ("lagged", False),
+TO_CODE = [("weights", "crossed"), ("ev", "kl_prior"), ("rescale", True), ("lagged", True),
            ("guards", True), ("loads", "observed"), ("switch_cost", 0.5)]  # fmt: skip
 
 
