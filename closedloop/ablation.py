@@ -353,19 +353,20 @@ def markdown(table: pd.DataFrame, seeds: Sequence[int], title: str) -> str:
 
 
 def base_means(plans: Sequence[Plan]) -> str:
-    """The bases' own means per scenario (what the differences are relative to)."""
-    head = "| controller | S | n | idle (s) | CO2 (M mg) | switches | trip delay (s) | cut |"
-    lines = ["## Bases", "", head, "|" + " --- |" * 8]
+    """Every controller's own means per scenario (the bases and each variant), per sweep."""
+    head = (
+        "| controller | sweep | S | n | idle (s) | CO2 (M mg) | switches | trip delay (s) | cut |"
+    )
+    lines = ["## Means", "", head, "|" + " --- |" * 9]
     for plan in plans:
-        if plan.variants[0].scenario_key != "default":
-            continue
         runs = _runs(plan)
-        for v in plan.variants:
-            if v.difference != "baseline" or not len(runs):
-                continue
-            for scenario, r in runs[runs.controller == v.name].groupby("scenario"):
+        if not len(runs):
+            continue
+        key = plan.variants[0].scenario_key
+        for name in dict.fromkeys(v.name for v in plan.variants):
+            for scenario, r in runs[runs.controller == name].groupby("scenario"):
                 lines.append(
-                    f"| {v.name} | {scenario} | {len(r)} | {r.cum_idle.mean():.0f} | "
+                    f"| {name} | {key} | {scenario} | {len(r)} | {r.cum_idle.mean():.0f} | "
                     f"{r.cum_co2.mean() * 1e-6:.2f} | {r.switches.mean():.1f} | "
                     f"{r.trip_delay.mean():.1f} | {int(r.truncated.sum())} |"
                 )
