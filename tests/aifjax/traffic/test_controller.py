@@ -35,7 +35,7 @@ def test_get_controller__unknown_name_lists_known():
 
 
 def test_get_controller__unknown_option_raises():
-    with pytest.raises(ValueError, match="aif_reference: .*horizon_typo"):
+    with pytest.raises(ValueError, match=r"aif_reference: .*horizon_typo"):
         get_controller("aif_reference", horizon_typo=3)
 
 
