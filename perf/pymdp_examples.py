@@ -131,12 +131,9 @@ def run_aifjax(ex: Example, seed: int = 0) -> dict:
 
 
 def _learned(ex: Example) -> mdp.Learned:
-    p_a = tuple(
-        None if p is None else jnp.asarray(p) for p in (ex.pA or [None] * len(ex.A))
-    )
+    p_a = tuple(None if p is None else jnp.asarray(p) for p in (ex.pA or [None] * len(ex.A)))
     p_b = tuple(
-        None if p is None else jnp.asarray(_moved(p))
-        for p in (ex.pB or [None] * len(ex.B))
+        None if p is None else jnp.asarray(_moved(p)) for p in (ex.pB or [None] * len(ex.B))
     )
     return mdp.Learned(p_a, p_b)
 
