@@ -5,11 +5,12 @@
 from __future__ import annotations
 
 import itertools
-import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import msgspec
+
+from aifjax.traffic.model_file import read_toml
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "models" / "aif_net.toml"
 FEATURES = ("count", "queue", "approach", "wait")
@@ -104,11 +105,5 @@ def settings_dict(s: AifNetSettings) -> dict[str, Any]:
 
 def load_settings(path: str | Path = DEFAULT_CONFIG) -> AifNetSettings:
     """The settings of an aif_net TOML; errors name the file and the field."""
-    path = Path(path)
-    try:
-        table = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise FileNotFoundError(f"aif_net settings file not found: {path}") from None
-    except tomllib.TOMLDecodeError as err:
-        raise AifNetConfigError(f"{path}: not valid TOML: {err}") from None
+    table = read_toml(path, "aif_net settings", AifNetConfigError)
     return settings_from_dict(table, str(path))

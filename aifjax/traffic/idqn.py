@@ -30,7 +30,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import tomllib
 from pathlib import Path
 from typing import Annotated, Any, NamedTuple
 
@@ -44,6 +43,7 @@ import optax
 from aifjax.traffic import dqn
 from aifjax.traffic.controller import Controller
 from aifjax.traffic.dqn.replay import ReplayBuffer, Transition
+from aifjax.traffic.model_file import read_toml
 from aifjax.traffic.network import LaneObs, PhasePlan, first_best
 
 Array = jax.Array
@@ -133,11 +133,7 @@ class _ModelFile(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
 def load_config(path: str | Path = DEFAULT_CONFIG) -> tuple[IDQNConfig, TrainingProtocol]:
     """(`[idqn]`, `[training]`) of an IDQN model TOML; errors name the file and the field."""
-    path = Path(path)
-    try:
-        table = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise IDQNConfigError(f"{path}: not valid TOML: {err}") from None
+    table = read_toml(path, "IDQN model", IDQNConfigError)
     try:
         spec = msgspec.convert(table, _ModelFile)
     except msgspec.ValidationError as err:

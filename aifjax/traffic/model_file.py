@@ -17,8 +17,9 @@ CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "models"
 PAPER_MODEL = CONFIG_DIR / "paper.toml"
 
 
-def read_toml(path: str | Path, what: str) -> dict[str, Any]:
-    """A TOML file as a dict; a missing file or bad TOML is an error naming the file."""
+def read_toml(path: str | Path, what: str, error: type[ValueError] = ValueError) -> dict[str, Any]:
+    """A TOML file as a dict; a missing file (FileNotFoundError) or bad TOML (``error``) is an
+    error naming the file."""
     path = Path(path)
     try:
         with path.open("rb") as f:
@@ -26,7 +27,7 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
     except FileNotFoundError as err:
         raise FileNotFoundError(f"{what} file not found: {path}") from err
     except tomllib.TOMLDecodeError as err:
-        raise ValueError(f"{path}: not valid TOML: {err}") from err
+        raise error(f"{path}: not valid TOML: {err}") from err
 
 
 def load_model(path: str | Path = PAPER_MODEL) -> ModelSpec:

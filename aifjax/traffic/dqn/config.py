@@ -8,11 +8,12 @@ type, a value out of range or an unknown field is a `DQNConfigError` naming the 
 from __future__ import annotations
 
 import math
-import tomllib
 from pathlib import Path
 from typing import Annotated, Any
 
 import msgspec
+
+from aifjax.traffic.model_file import read_toml
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[3] / "configs" / "models" / "dqn.toml"
 SCENARIOS = ("S1", "S2", "S3", "S4")
@@ -121,11 +122,7 @@ class _ModelFile(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
 def load_config(path: str | Path = DEFAULT_CONFIG) -> tuple[DQNConfig, TrainingProtocol]:
     """(`[dqn]` as DQNConfig, `[training]` as TrainingProtocol) of a DQN model TOML."""
-    path = Path(path)
-    try:
-        table = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise DQNConfigError(f"{path}: not valid TOML: {err}") from None
+    table = read_toml(path, "DQN model", DQNConfigError)
     try:
         spec = msgspec.convert(table, _ModelFile)
     except msgspec.ValidationError as err:
