@@ -38,6 +38,7 @@ from aifjax.traffic.sensor import SensorConfig, tick_keys
 from closedloop.curves import write_curve_png
 from closedloop.driver import sensor_for
 from closedloop.files import atomic_write
+from closedloop.training import restore_run
 from sumo_bridge import SumoPool, load_scenario, signal_plans
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -170,13 +171,7 @@ def train(
     curve: list[dict[str, Any]] = []
     next_episode, wall_before = 0, 0.0
     if state_path.exists():
-        restored, meta = dqn.load_checkpoint(state_path, cfg, _state(learner))
-        stored = meta.get("run", {})
-        diff = [k for k in run_id if stored.get(k) != run_id[k]]
-        if diff:
-            details = "; ".join(f"{k} (checkpoint {stored.get(k)!r}, now {run_id[k]!r})"
-                                for k in diff)  # fmt: skip
-            raise ValueError(f"{state_path}: belongs to another training run: {details}")
+        restored, meta = restore_run(state_path, cfg, _state(learner), run_id)
         learner = learner._replace(train=restored["train"], buffer=restored["buffer"])
         curve = list(meta["curve"])
         next_episode, wall_before = int(meta["next_episode"]), float(meta["wall_s"])

@@ -51,6 +51,22 @@ def scenario_name(value: str | int) -> str:
     return f"S{text}"
 
 
+def restore_run(
+    state_path: Path, cfg: Any, template: Any, run_id: dict[str, Any]
+) -> tuple[Any, dict[str, Any]]:
+    """(state, meta) of a training's state.ckpt, refused when it was written by a run with
+    another identity (``run_id``: what must match for a resume), naming each differing field."""
+    restored, meta = dqn.load_checkpoint(state_path, cfg, template)
+    stored_id = meta.get("run", {})
+    diff = [k for k in run_id if stored_id.get(k) != run_id[k]]
+    if diff:
+        details = "; ".join(
+            f"{k} (checkpoint {stored_id.get(k)!r}, now {run_id[k]!r})" for k in diff
+        )
+        raise ValueError(f"{state_path}: belongs to another training run: {details}")
+    return restored, meta
+
+
 def default_out(scenario: str) -> Path:
     return REPO_ROOT / "results" / "dqn" / scenario_name(scenario)
 
@@ -162,14 +178,7 @@ def train(
     curve: list[dict[str, Any]] = []
     next_episode, wall_before = 0, 0.0
     if state_path.exists():
-        restored, meta = dqn.load_checkpoint(state_path, cfg, _state_template(cfg, workers))
-        stored_id = meta.get("run", {})
-        diff = [k for k in run_id if stored_id.get(k) != run_id[k]]
-        if diff:
-            details = "; ".join(
-                f"{k} (checkpoint {stored_id.get(k)!r}, now {run_id[k]!r})" for k in diff
-            )
-            raise ValueError(f"{state_path}: belongs to another training run: {details}")
+        restored, meta = restore_run(state_path, cfg, _state_template(cfg, workers), run_id)
         learner = learner._replace(train=restored["train"], buffer=restored["buffer"])
         curve = list(meta["curve"])
         next_episode, wall_before = int(meta["next_episode"]), float(meta["wall_s"])
