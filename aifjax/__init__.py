@@ -3,7 +3,7 @@
 Generic maths at the top level (factorised discrete-state models with Gaussian or categorical
 observations, log-space filtering, pragmatic and epistemic value, expected free energy by
 enumeration or greedy rollout, an optax-like ``Agent``, fitting); the paper's traffic instance
-lives in ``aifjax.traffic``. Beside it, pymdp 1.0's model class: categorical POMDPs with several
+lives in ``traffic_control``. Beside it, pymdp 1.0's model class: categorical POMDPs with several
 modalities per factor and factor / control dependencies (``aifjax.mdp``, its learning agent
 ``aifjax.mdp_agent``); the policy posterior and action selection (``aifjax.policy``); learning
 (``aifjax.learning``: Dirichlet counts of likelihoods and transitions with a rate and forgetting,

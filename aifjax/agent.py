@@ -149,7 +149,7 @@ def make_agent(config: AgentConfig = AgentConfig()) -> Agent:
     """Build an ``Agent`` whose ``init``/``step`` close over ``config``.
 
     The pragmatic weights of the factors are equal (PV is the plain sum over factors); a caller
-    that needs other weights composes the pieces itself, as ``aifjax.traffic.aif`` does with
+    that needs other weights composes the pieces itself, as ``traffic_control.aif`` does with
     ``log_infer_states``, ``load_score_fn`` (weights from a carried load) and ``greedy_rollout``.
     """
     rollout = config.rollout()

@@ -20,7 +20,7 @@ import jax
 
 from closedloop import ablation, sweep
 from closedloop.interrupt import terminate_as_interrupt
-from closedloop.protocol import REPO_ROOT, SweepConfigError, load_sweep, parse_seeds
+from closedloop.protocol import RESULTS_DIR, SweepConfigError, load_sweep, parse_seeds
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -37,7 +37,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     jax.config.update("jax_enable_x64", True)
     sweep.use_compilation_cache()
     suffix = "" if args.study == "differences" else f"_{args.study}"
-    out = Path(args.out) if args.out else REPO_ROOT / "results" / f"ablation{suffix}"
+    out = Path(args.out) if args.out else RESULTS_DIR / f"ablation{suffix}"
     variants = ablation.STUDIES[args.study]()
     if args.only:
         variants = [

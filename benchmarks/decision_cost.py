@@ -19,8 +19,8 @@ from collections.abc import Sequence
 
 import jax
 
-from aifjax.traffic import registry
 from perf.decision import map_plans, time_decision, time_junction
+from traffic_control import registry
 
 DEFAULT = ("max_pressure", "greedy", "random", "fixed_time", "rule_based", "aif_net")
 

@@ -17,8 +17,8 @@ import sys
 
 import jax
 
-from aifjax.traffic.model_file import PAPER_MODEL
 from closedloop.explain import explain
+from traffic_control.model_file import PAPER_MODEL
 
 
 def main(argv: list[str] | None = None) -> int:

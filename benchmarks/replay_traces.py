@@ -16,10 +16,10 @@ import sys
 import jax
 import numpy as np
 
-from aifjax.traffic.model_file import PAPER_MODEL
-from aifjax.traffic.registry import make
 from closedloop.replay import replay_file
 from closedloop.traces import PHASE_OF_ACTION
+from traffic_control.model_file import PAPER_MODEL
+from traffic_control.registry import make
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import jax
 
-from aifjax.traffic.dqn import DEFAULT_CONFIG, load_config
 from closedloop import training
+from traffic_control.dqn import DEFAULT_CONFIG, load_config
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -18,9 +18,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from aifjax.traffic.idqn import DEFAULT_CONFIG, load_config
 from closedloop import net_training
 from closedloop.interrupt import terminate_as_interrupt
+from traffic_control.idqn import DEFAULT_CONFIG, load_config
 
 
 def _parser() -> argparse.ArgumentParser:

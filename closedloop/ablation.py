@@ -26,7 +26,6 @@ import numpy as np
 import pandas as pd
 import tomli_w
 
-from aifjax.traffic import registry
 from closedloop import sweep
 from closedloop.executors import EXECUTORS
 from closedloop.files import atomic_write
@@ -35,6 +34,7 @@ from closedloop.records import RunStore
 from closedloop.setup import SCENARIO_DIR
 from closedloop.stats import paired_comparison
 from sumo_bridge import load_scenario
+from traffic_control import registry
 
 # metric column -> (label, scale of the table's unit)
 METRICS = {

@@ -23,11 +23,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from aifjax.traffic.controller import Controller
-from aifjax.traffic.sensor import SensorConfig
 from closedloop.junction import JunctionWiring
 from closedloop.ticklog import TickLog
 from sumo_bridge import RowFeeder, RunFailure, RunSummary, Scenario, SumoPool
+from traffic_control.controller import Controller
+from traffic_control.sensor import SensorConfig
 
 
 @dataclass(frozen=True)

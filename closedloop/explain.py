@@ -7,11 +7,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from aifjax.traffic.model_file import load_model
-from aifjax.traffic.registry import make
-from aifjax.traffic.replay import replay
-from aifjax.traffic.types import Observation
 from closedloop.traces import PHASE_OF_ACTION, read_traces
+from traffic_control.model_file import load_model
+from traffic_control.registry import make
+from traffic_control.replay import replay
+from traffic_control.types import Observation
 
 ACTION_NAMES = ("NS green", "EW green")
 DIRECTIONS = ("NS", "EW")

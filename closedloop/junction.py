@@ -7,13 +7,13 @@ from typing import Any
 
 import numpy as np
 
-from aifjax.traffic.controller import Controller
-from aifjax.traffic.sensor import SensorConfig, observe, tick_keys
-from aifjax.traffic.types import Measurement
 from closedloop.metrics import run_metrics
 from closedloop.ticklog import columns
 from closedloop.traces import PHASE_OF_ACTION
 from sumo_bridge import RunFailure, RunSummary, SumoPool, TickBatch, action_phases
+from traffic_control.controller import Controller
+from traffic_control.sensor import SensorConfig, observe, tick_keys
+from traffic_control.types import Measurement
 
 TICK_FIELDS = ("time", "count", "heavy", "bus", "idle", "co2", "phase_shown", "weather", "pending")
 _PER_DIRECTION = ("count", "heavy", "bus", "idle", "co2", "observed")

@@ -1,4 +1,4 @@
-"""Training IDQN (aifjax.traffic.idqn, RESCO.md 8) on a RESCO network through the SUMO worker pool.
+"""Training IDQN (traffic_control.idqn, RESCO.md 8) on a RESCO network through the SUMO worker pool.
 
 Episodes run W at a time in lockstep, one per worker, on `configs/scenarios/resco/<map>.toml` with
 the protocol's disturbance set (S0: RESCO's clean detectors); episode e uses SUMO seed
@@ -31,18 +31,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from aifjax.traffic import dqn, idqn, registry
-from aifjax.traffic.lane_sensor import observe_lanes
-from aifjax.traffic.network import LaneObs, PhasePlan, plan_arrays
-from aifjax.traffic.sensor import SensorConfig, tick_keys
 from closedloop.curves import write_curve_png
 from closedloop.driver import sensor_for
 from closedloop.files import atomic_write
+from closedloop.protocol import RESULTS_DIR
 from closedloop.training import restore_run
 from sumo_bridge import SumoPool, load_scenario, signal_plans
+from sumo_bridge.scenario import SCENARIO_DIR
+from traffic_control import dqn, idqn, registry
+from traffic_control.lane_sensor import observe_lanes
+from traffic_control.network import LaneObs, PhasePlan, plan_arrays
+from traffic_control.sensor import SensorConfig, tick_keys
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-MAP_DIR = REPO_ROOT / "configs" / "scenarios" / "resco"
+MAP_DIR = SCENARIO_DIR / "resco"
 CURVE_FIELDS = (
     "episode", "seed", "epsilon", "reward", "delay_mean", "cum_idle", "n_ticks", "loss",
     "updates", "wall_s",
@@ -50,7 +51,7 @@ CURVE_FIELDS = (
 
 
 def default_out(map_name: str) -> Path:
-    return REPO_ROOT / "results" / "idqn" / map_name
+    return RESULTS_DIR / "idqn" / map_name
 
 
 def map_scenario(map_name: str, number: int):

@@ -6,7 +6,7 @@ files' bytes, the behaviour controller, seeds, detection distance, SUMO version,
 setting). When it is missing, the ticks are recorded first (SUMO through the project's pool and
 driver, the behaviour controller deciding, RESCO's clean detectors; cached under their own key,
 so a change of a [model] setting refits from the same ticks without running SUMO) and the model is
-fitted (`aifjax.traffic.aif_net_fit`); one line is printed.
+fitted (`traffic_control.aif_net_fit`); one line is printed.
 """
 
 from __future__ import annotations
@@ -19,19 +19,19 @@ from typing import Any
 
 import numpy as np
 
-from aifjax.traffic import registry
-from aifjax.traffic.aif_net import phase_features, write_model_file
-from aifjax.traffic.aif_net_config import DEFAULT_CONFIG, AifNetSettings, load_settings
-from aifjax.traffic.aif_net_config import settings_dict as _settings_dict
-from aifjax.traffic.aif_net_fit import fit_network_model
-from aifjax.traffic.network import LaneObs, plan_arrays
-from aifjax.traffic.sensor import SensorConfig
 from closedloop.driver import run_chunk
-from closedloop.protocol import REPO_ROOT
 from sumo_bridge import SumoPool, signal_plans, sumo_version
+from sumo_bridge.resources import cache_dir
 from sumo_bridge.scenario import NetworkFiles
+from traffic_control import registry
+from traffic_control.aif_net import phase_features, write_model_file
+from traffic_control.aif_net_config import DEFAULT_CONFIG, AifNetSettings, load_settings
+from traffic_control.aif_net_config import settings_dict as _settings_dict
+from traffic_control.aif_net_fit import fit_network_model
+from traffic_control.network import LaneObs, plan_arrays
+from traffic_control.sensor import SensorConfig
 
-CACHE_DIR = REPO_ROOT / ".cache" / "aif_net"
+CACHE_DIR = cache_dir("aif_net")
 FIT_VERSION = 1  # bump when the fit's code changes what it writes
 TICK_FIELDS = ("phase", "count", "queue", "approach", "wait")  # FEATURES and the phase
 

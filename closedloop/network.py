@@ -12,12 +12,12 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from aifjax.traffic.controller import Controller
-from aifjax.traffic.lane_sensor import observe_lanes
-from aifjax.traffic.network import LaneObs
-from aifjax.traffic.sensor import SensorConfig, tick_keys
 from closedloop.ticklog import columns
 from sumo_bridge import RunFailure, RunSummary, SumoPool
+from traffic_control.controller import Controller
+from traffic_control.lane_sensor import observe_lanes
+from traffic_control.network import LaneObs
+from traffic_control.sensor import SensorConfig, tick_keys
 
 # RESCO's trip-level metrics (sumo_bridge.delay) as the run's metrics.
 TRIP_METRICS = ("delay_mean", "trip_time_mean", "waiting_time_mean", "throughput")

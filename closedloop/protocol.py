@@ -1,4 +1,4 @@
-"""Sweep protocols (configs/sweeps/*.toml) as a frozen, validated msgspec Struct.
+"""Sweep protocols (traffic_control/configs/sweeps/*.toml) as a frozen, validated msgspec Struct.
 
 Everything a sweep reads from its protocol is checked here, before any simulation starts; an error
 names the source and the field (`SweepConfigError`).
@@ -12,8 +12,10 @@ from typing import Annotated, Any
 
 import msgspec
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-SWEEP_DIR = REPO_ROOT / "configs" / "sweeps"
+from sumo_bridge.resources import config_dir, resolve
+
+SWEEP_DIR = config_dir("sweeps")
+RESULTS_DIR = Path("results")  # outputs, under the current folder
 SCENARIO_NUMBERS = (0, 1, 2, 3, 4)  # S0: clean detectors, no disturbance (RESCO's protocol)
 
 Positive = Annotated[int, msgspec.Meta(ge=1)]
@@ -131,6 +133,6 @@ def load_sweep(path: str | Path) -> SweepConfig:
 
 
 def resolve_path(path: str | Path) -> Path:
-    """A protocol's path: absolute as given, relative to the repository otherwise."""
-    p = Path(path)
-    return p if p.is_absolute() else REPO_ROOT / p
+    """A protocol's path (`sumo_bridge.resources.resolve`: the current folder, then the
+    package data)."""
+    return resolve(path)

@@ -9,9 +9,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from aifjax.traffic.replay import replay
-from aifjax.traffic.types import Observation
 from closedloop.traces import read_traces, stack_runs
+from traffic_control.replay import replay
+from traffic_control.types import Observation
 
 
 def replay_file(path: str | Path, controller, params):

@@ -13,10 +13,10 @@ import pandas as pd
 from closedloop.figures import CAPTIONS, write_figures
 from closedloop.files import atomic_write
 from closedloop.metrics import METRIC_NAMES
-from closedloop.protocol import REPO_ROOT
 from closedloop.stats import paired_comparison
+from sumo_bridge.resources import config_dir
 
-PUBLISHED = REPO_ROOT / "configs" / "published_results.toml"
+PUBLISHED = config_dir("published_results.toml")
 PAPER_METRICS = ("cum_idle", "cum_co2", "bus_pct", "switches")
 TRIP_METRICS = (
     "trip_tripinfo_waiting_time_mean",

@@ -16,16 +16,15 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from aifjax.traffic import registry
-from aifjax.traffic.controller import Controller
-from aifjax.traffic.network import plan_arrays
 from closedloop.files import config_hash
-from closedloop.protocol import REPO_ROOT, SweepConfig, SweepConfigError, resolve_path
+from closedloop.protocol import SweepConfig, SweepConfigError, resolve_path
 from closedloop.records import run_key
 from sumo_bridge import Scenario, load_scenario, sumo_version
-from sumo_bridge.scenario import NetworkFiles, parse_scenario
+from sumo_bridge.scenario import SCENARIO_DIR, NetworkFiles, parse_scenario
+from traffic_control import registry
+from traffic_control.controller import Controller
+from traffic_control.network import plan_arrays
 
-SCENARIO_DIR = REPO_ROOT / "configs" / "scenarios"
 USER_SCENARIO = SCENARIO_DIR / "reference.toml"
 MAP_DIR = SCENARIO_DIR / "resco"
 USER_MAP = "user"  # the map name of --net/--routes on a network protocol

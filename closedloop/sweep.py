@@ -20,11 +20,12 @@ import jax
 
 from closedloop.executors import EXECUTORS, bare_sumo_estimate, parallelism
 from closedloop.files import atomic_write
-from closedloop.protocol import REPO_ROOT, SweepConfig
+from closedloop.protocol import RESULTS_DIR, SweepConfig
 from closedloop.records import Record, RunStore, run_key
 from closedloop.setup import Cell, cells, maps_of, plan, skipped, validate
+from sumo_bridge.resources import cache_dir
 
-COMPILE_CACHE = REPO_ROOT / ".cache" / "jax"
+COMPILE_CACHE = cache_dir("jax")
 
 
 @dataclass(frozen=True)
@@ -64,7 +65,7 @@ def prepare(cfg: SweepConfig, out: str | Path | None = None) -> Prepared:
             f"sweep: {name} runs only on {only} (only_maps); not on {', '.join(maps)}",
             file=sys.stderr,
         )
-    out = Path(out) if out else REPO_ROOT / "results" / cfg.name
+    out = Path(out) if out else RESULTS_DIR / cfg.name
     keys = tuple(
         run_key(n, c, s, hashes[(m, n, c)], m) for m, n, c in cells(cfg) for s in cfg.seeds
     )

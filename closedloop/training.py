@@ -30,17 +30,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from aifjax.traffic import dqn, registry
-from aifjax.traffic.controller import Controller
-from aifjax.traffic.sensor import SensorConfig, observe, tick_keys
-from aifjax.traffic.types import Measurement
 from closedloop.curves import write_curve_csv, write_curve_png
 from closedloop.driver import run_chunk, sensor_for
 from closedloop.files import atomic_write
 from closedloop.junction import measurement_of
+from closedloop.protocol import RESULTS_DIR
 from sumo_bridge import SumoPool, action_phases, load_scenario
-
-REPO_ROOT = Path(__file__).resolve().parents[1]
+from traffic_control import dqn, registry
+from traffic_control.controller import Controller
+from traffic_control.sensor import SensorConfig, observe, tick_keys
+from traffic_control.types import Measurement
 
 
 def scenario_name(value: str | int) -> str:
@@ -68,7 +67,7 @@ def restore_run(
 
 
 def default_out(scenario: str) -> Path:
-    return REPO_ROOT / "results" / "dqn" / scenario_name(scenario)
+    return RESULTS_DIR / "dqn" / scenario_name(scenario)
 
 
 def shipped_policy(scenario: str) -> Path:

@@ -10,12 +10,12 @@ from typing import Any
 import jax
 import numpy as np
 
-from aifjax.traffic import registry
-from aifjax.traffic.network import plan_arrays
-from aifjax.traffic.sensor import SensorConfig
 from closedloop.driver import _decide_fn
 from closedloop.network import NetworkWiring
 from perf.timing import time_jax
+from traffic_control import registry
+from traffic_control.network import plan_arrays
+from traffic_control.sensor import SensorConfig
 
 
 def cpu_per_call(fn, args, repeats: int) -> float:
@@ -93,8 +93,8 @@ def time_junction(name: str, rows: int, repeats: int = 50) -> dict[str, float]:
     call of its step vmapped over ``rows`` simulations (the model shared)."""
     import jax.numpy as jnp
 
-    from aifjax.traffic.types import Observation
     from perf.efe import controller_case, random_observations
+    from traffic_control.types import Observation
 
     step, init, params = controller_case(name, None)
     obs = Observation(

@@ -144,7 +144,7 @@ def controller_case(name: str, horizon: int | None, **options: Any):
     """(jit(vmap(step)) with keys first, init, params) of the shipped controller ``name``."""
     import jax
 
-    from aifjax.traffic import registry
+    from traffic_control import registry
 
     if horizon is not None:
         options["horizon"] = horizon
@@ -159,7 +159,7 @@ def controller_case(name: str, horizon: int | None, **options: Any):
 def categorical_parts(model: Any, seed: int = 0):
     """A (F, O, S), B (F, A, S, S) row = from, log C (F, O), D (F, S): 2 x 6 states, 6 outcomes,
     the model file's transitions and initial belief."""
-    from aifjax.traffic.model import transitions
+    from traffic_control.model import transitions
 
     rng = np.random.default_rng(seed)
     a_mat = np.swapaxes(rng.dirichlet(np.ones(6), size=(2, 6)), -1, -2)
@@ -260,7 +260,7 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
     import jax
     import jax.numpy as jnp
 
-    from aifjax.traffic.types import Observation
+    from traffic_control.types import Observation
 
     horizon = 20 if quick else None  # None: the model file's horizon (500)
     batches = (1, 2) if quick else (1, 8, 64, 512)
@@ -346,7 +346,7 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
 
 def _steps_scored(model, prior, obs, horizon: int):
     # the shipped reference rollout's steps scored per first action, for the log
-    from aifjax.traffic import aif_reference as R
+    from traffic_control import aif_reference as R
 
     post = R.posterior(model, prior, obs)
     weights = obs.count.astype(post.dtype)

@@ -29,10 +29,11 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 import sumo
 
-from sumo_bridge.scenario import REPO_ROOT, Demand, GeneratedNetwork, Profile, Scenario, Stream
+from sumo_bridge.resources import cache_dir
+from sumo_bridge.scenario import Demand, GeneratedNetwork, Profile, Scenario, Stream
 
 GENERATOR_VERSION = "1"
-CACHE_DIR = REPO_ROOT / ".cache" / "scenarios"
+CACHE_DIR = cache_dir("scenarios")
 
 
 def sumo_version() -> str:

@@ -1,4 +1,4 @@
-"""Scenario configs: TOML files in configs/scenarios/ loaded into frozen, validated dataclasses.
+"""Scenario configs: TOML files (traffic_control/configs/scenarios/) loaded into frozen dataclasses.
 
 A scenario names a network (generated from nodes/edges/connections, or a user's own `.net.xml` and
 `.rou.xml`), the simulation options and the disturbance toggles (SPEC 3), and how its lights are
@@ -6,7 +6,7 @@ driven: either the paper's junction (`[signal]`: traffic-light id, program, SUMO
 action; `[directions]`: the incoming edges of NS and EW; vehicle types and demand streams for
 generated networks), or a network's signal protocol (`[signals]`: the controlled lights, their
 greens, the yellow time; checked against the net in sumo_bridge.netscenario). Relative paths
-resolve against the repository root (the folder that holds `configs/`).
+resolve as `sumo_bridge.resources.resolve` says (the current folder, then the package data).
 
 A file is validated in two steps: its TOML schema (msgspec Structs: types, ranges, required and
 unknown keys), then what a type cannot say (references between tables, files on disk); either
@@ -30,8 +30,9 @@ from typing import Annotated, Any, Literal
 import msgspec
 from msgspec import UNSET, UnsetType
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-SCENARIO_DIR = REPO_ROOT / "configs" / "scenarios"
+from sumo_bridge.resources import ResourceError, config_dir, resolve, restore_phases
+
+SCENARIO_DIR = config_dir("scenarios")
 DISTURBANCES_FILE = SCENARIO_DIR / "disturbances.toml"
 DIRECTIONS = ("NS", "EW")
 
@@ -177,7 +178,7 @@ class Disturbances:
 
 # a network scenario's accident edge by default: its busiest controlled approach at arm time
 BUSIEST = "busiest"
-RESCO_TABLE = "../shared/resco/resco_signals.json"
+RESCO_TABLE = "configs/scenarios/resco/signals.json"  # RESCO's per-signal phases and lanes
 
 
 @dataclass(frozen=True)
@@ -284,6 +285,9 @@ class _Generated(_Toml, tag="generated", tag_field="kind"):
 class _Files(_Toml, tag="files", tag_field="kind"):
     net_file: str
     route_files: Annotated[tuple[str, ...], msgspec.Meta(min_length=1)]
+    # the SHA-1 of net_file with its commented-out phases restored (sumo-rl's copies of RESCO's
+    # Ingolstadt nets; sumo_bridge.resources.restore_phases): the file used is that copy
+    restore_phases_sha1: str | None = None
 
 
 class _Phase(_Toml):
@@ -407,10 +411,7 @@ def _fail(source: str, where: str, message: str) -> ScenarioError:
 
 
 def _resolve_path(path: str) -> str:
-    p = Path(path)
-    if not p.is_absolute():
-        p = REPO_ROOT / p
-    return str(p.resolve())
+    return str(resolve(path))
 
 
 def _files(source: str, net: _Files) -> NetworkFiles:
@@ -421,6 +422,11 @@ def _files(source: str, net: _Files) -> NetworkFiles:
     ]:
         if not Path(p).is_file():
             raise _fail(source, where, f"file not found: {p}")
+    if net.restore_phases_sha1 is not None:
+        try:
+            net_file = str(restore_phases(net_file, net.restore_phases_sha1))
+        except ResourceError as err:
+            raise _fail(source, "network.restore_phases_sha1", str(err)) from None
     return NetworkFiles(net_file=net_file, route_files=route_files)
 
 

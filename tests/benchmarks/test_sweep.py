@@ -65,7 +65,7 @@ def test_sweep__bad_configuration_is_a_clear_error_before_any_run(argv, message,
 
 
 def test_sweep__a_missing_checkpoint_is_named(tmp_path, capsys):
-    protocol = (REPO / "configs" / "sweeps" / "quick.toml").read_text()
+    protocol = (REPO / "traffic_control" / "configs" / "sweeps" / "quick.toml").read_text()
     protocol = protocol.replace('"checkpoints/dqn"', f'"{tmp_path}"')
     (tmp_path / "p.toml").write_text(protocol)
     argv = ["--config", str(tmp_path / "p.toml"), "--controllers", "dqn", "--out", str(tmp_path)]

@@ -10,9 +10,9 @@ import re
 
 import pytest
 
-from aifjax.traffic import dqn
 from benchmarks import train_dqn
 from closedloop import training
+from traffic_control import dqn
 
 TINY = """
 [dqn]

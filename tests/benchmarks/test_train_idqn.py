@@ -15,9 +15,9 @@ from pathlib import Path
 import jax
 import pytest
 
-from aifjax.traffic import dqn, idqn
 from benchmarks import train_idqn
 from closedloop import net_training
+from traffic_control import dqn, idqn
 
 REPO = Path(__file__).resolve().parents[2]
 TINY = """

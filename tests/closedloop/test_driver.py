@@ -6,10 +6,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from aifjax.traffic.registry import make
-from aifjax.traffic.sensor import SensorConfig
 from closedloop.driver import run_chunk, stream_runs
 from sumo_bridge.types import LEAVE_LIGHT, RunFailure, RunSummary, empty_batch
+from traffic_control.registry import make
+from traffic_control.sensor import SensorConfig
 
 
 class FakePool:

@@ -9,8 +9,8 @@ import jax
 import numpy as np
 import pytest
 
-from aifjax.traffic import dqn, idqn
 from closedloop import net_training
+from traffic_control import dqn, idqn
 
 TINY = idqn.IDQNConfig(channels=4, hidden=(8,), buffer_capacity=200, batch_size=4,
                        learning_starts=4, target_sync=5)  # fmt: skip

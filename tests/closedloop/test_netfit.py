@@ -5,15 +5,15 @@ import jax
 import numpy as np
 import pytest
 
-from aifjax.traffic.aif_net import read_model_file
-from aifjax.traffic.aif_net_config import load_settings
-from aifjax.traffic.network import plan_arrays
-from aifjax.traffic.registry import make
-from aifjax.traffic.sensor import SensorConfig
 from closedloop import netfit
 from closedloop.driver import run_chunk
 from closedloop.setup import MAP_DIR
 from sumo_bridge import SumoPool, load_scenario, signal_plans, sumo_version
+from traffic_control.aif_net import read_model_file
+from traffic_control.aif_net_config import load_settings
+from traffic_control.network import plan_arrays
+from traffic_control.registry import make
+from traffic_control.sensor import SensorConfig
 
 
 @pytest.fixture(scope="module")

@@ -7,12 +7,12 @@ from typing import NamedTuple
 import numpy as np
 import pytest
 
-from aifjax.traffic.network import plan_arrays
-from aifjax.traffic.registry import make
-from aifjax.traffic.sensor import SensorConfig
 from closedloop.driver import run_chunk
 from sumo_bridge import RunSummary
 from sumo_bridge.signals import LightPlan
+from traffic_control.network import plan_arrays
+from traffic_control.registry import make
+from traffic_control.sensor import SensorConfig
 
 L, N, K = 2, 3, 1
 

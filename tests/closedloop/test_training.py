@@ -9,8 +9,8 @@ import jax
 import numpy as np
 import pytest
 
-from aifjax.traffic import dqn
 from closedloop import training
+from traffic_control import dqn
 
 # Small network, real SUMO; episodes truncated to 15 decision ticks.
 CFG = dqn.DQNConfig(hidden=(16, 16), buffer_capacity=500, batch_size=8, learning_starts=8,

@@ -8,12 +8,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from aifjax.traffic import registry
-from aifjax.traffic.aif_reference import reference_preference
-from aifjax.traffic.model import transitions
-from aifjax.traffic.types import Observation
 from perf import efe
 from perf.timing import pin_cpus, pinned, time_jax, time_numpy
+from traffic_control import registry
+from traffic_control.aif_reference import reference_preference
+from traffic_control.model import transitions
+from traffic_control.types import Observation
 
 
 @pytest.fixture(scope="module")

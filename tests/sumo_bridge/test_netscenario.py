@@ -2,7 +2,9 @@
 input gives before any run (no SUMO here)."""
 
 import dataclasses
+import re
 import tomllib
+from pathlib import Path
 
 import pytest
 
@@ -18,6 +20,10 @@ def table(resco_table):
     return resco_table
 
 
+def _routes(path: Path) -> bytes:
+    return re.sub(rb'\s+|color="[^"]*"', b"", path.read_bytes())
+
+
 @pytest.mark.parametrize("name", MAPS)
 def test_resco_map__protocol_and_plans_as_resco_md_tables(name, table, resco_dir):
     sc = load_scenario(f"resco/{name}", "S0")
@@ -28,7 +34,14 @@ def test_resco_map__protocol_and_plans_as_resco_md_tables(name, table, resco_dir
     assert sim.decision_interval == m["decision_step_s"]
     assert (sim.end - sim.begin) / sim.decision_interval == m["decisions_per_episode"]
     assert sc.signals.yellow_s == m["yellow_s"] and sc.signals.greens == "resco"
-    assert sc.network.net_file == str(resco_dir / name / f"{name}.net.xml")
+    # the installed sumo-rl wheel's files (its Ingolstadt nets with RESCO's phases restored) are
+    # RESCO's (../shared/resco): the nets byte for byte, the routes but for white space and colours
+    net = Path(sc.network.net_file).read_bytes()
+    assert net == (resco_dir / name / f"{name}.net.xml").read_bytes()
+    for route in sc.network.route_files:
+        assert "sumo_rl/nets/RESCO" in route
+        mine, resco = (_routes(p) for p in (Path(route), resco_dir / name / Path(route).name))
+        assert mine == resco
     plans = signal_plans(sc)
     assert [p.tls_id for p in plans] == m["lights_in_order"]  # ingolstadt7: its config order
     for p in plans:
