@@ -11,6 +11,7 @@ Runs are written as they finish; rerunning the same command skips them, so an in
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from collections.abc import Sequence
 from typing import Any
@@ -19,7 +20,8 @@ import jax
 
 from closedloop import sweep
 from closedloop.interrupt import terminate_as_interrupt
-from closedloop.protocol import SWEEP_DIR, SweepConfig, SweepConfigError, load_sweep, parse_seeds
+from closedloop.protocol import SWEEP_DIR, SweepConfig, load_sweep, parse_seeds
+from sumo_bridge.config import ConfigError
 
 
 def parse_args(argv: Sequence[str] | None) -> tuple[SweepConfig, argparse.Namespace]:
@@ -41,28 +43,33 @@ def parse_args(argv: Sequence[str] | None) -> tuple[SweepConfig, argparse.Namesp
     args = ap.parse_args(argv)
     cfg = load_sweep(args.config)
     changes: dict[str, Any] = {}
-    if args.maps is not None:
-        changes["maps"] = tuple(args.maps)
-    if args.scenarios is not None:
-        changes["scenarios"] = tuple(args.scenarios)
-    if args.controllers is not None:
-        changes["controllers"] = tuple(args.controllers)
+    flags: dict[str, str] = {}  # protocol field -> the flag that set it
+
+    def change(field: str, value: Any, flag: str) -> None:
+        changes[field], flags[field] = value, flag
+
+    for field in ("maps", "scenarios", "controllers"):
+        if getattr(args, field) is not None:
+            change(field, tuple(getattr(args, field)), f"--{field}")
     if args.seeds is not None:
-        changes["seeds"] = parse_seeds(args.seeds, "--seeds")
+        change("seeds", parse_seeds(args.seeds, "--seeds"), "--seeds")
     if args.workers is not None:
-        changes["workers"] = args.workers
-        changes["min_ready"] = min(cfg.min_ready, max(args.workers, 0))
+        change("workers", args.workers, "--workers")
+        change("min_ready", min(cfg.min_ready, max(args.workers, 0)), "--workers")
     if args.min_ready is not None:
-        changes["min_ready"] = args.min_ready
+        change("min_ready", args.min_ready, "--min-ready")
     if args.net is not None or args.routes is not None:
-        changes["net_file"], changes["route_file"] = args.net, args.routes
+        change("net_file", args.net, "--net")
+        change("route_file", args.routes, "--routes")
     if args.signals is not None:
-        changes["signals_file"] = args.signals
+        change("signals_file", args.signals, "--signals")
     try:
         return cfg.replace(**changes), args
-    except SweepConfigError as err:  # name the flags, not the merged table
-        flags = ", ".join(f"--{k.replace('_', '-')}" for k in changes)
-        raise SweepConfigError(f"{flags}: {str(err).removeprefix('<sweep>: ')}") from None
+    except ConfigError as err:  # name the flag that set the field, else the protocol file
+        field = re.match(r"\w*", err.field)[0]
+        if field in flags:
+            raise ConfigError(f"{flags[field]}: {err.what}") from None
+        raise ConfigError(f"{args.config}: {str(err).removeprefix('<sweep>: ')}") from None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -71,7 +78,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         cfg, args = parse_args(argv)
         prep = sweep.prepare(cfg, args.out)
-    except (SweepConfigError, ValueError, KeyError, FileNotFoundError) as err:
+    except (ValueError, KeyError, FileNotFoundError) as err:  # ConfigError is a ValueError
         print(f"sweep: error: {err}", file=sys.stderr)
         return 2
     done = len(prep.keys) - prep.todo

@@ -1,17 +1,17 @@
 """Sweep protocols (traffic_control/configs/sweeps/*.toml) as a frozen, validated msgspec Struct.
 
 Everything a sweep reads from its protocol is checked here, before any simulation starts; an error
-names the source and the field (`SweepConfigError`).
+is a `sumo_bridge.config.ConfigError` "source: field: what" (`SweepConfigError` is its old name).
 """
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 from typing import Annotated, Any
 
 import msgspec
 
+from sumo_bridge.config import ConfigError, decode, fail, read_toml
 from sumo_bridge.resources import config_dir, resolve
 
 SWEEP_DIR = config_dir("sweeps")
@@ -22,8 +22,7 @@ Positive = Annotated[int, msgspec.Meta(ge=1)]
 ScenarioNumber = Annotated[int, msgspec.Meta(ge=0, le=4)]
 
 
-class SweepConfigError(ValueError):
-    """A sweep protocol is malformed; the message names the source and the field."""
+SweepConfigError = ConfigError  # the old name
 
 
 class SweepConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
@@ -53,12 +52,6 @@ class SweepConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     # on (SumoPool.tick); 0 = lockstep. Results are the same either way, only the speed differs.
     min_ready: Annotated[int, msgspec.Meta(ge=0)] = 0
 
-    def __post_init__(self) -> None:
-        if self.min_ready > self.workers:
-            raise ValueError(f"min_ready ({self.min_ready}) cannot exceed workers ({self.workers})")
-        if (self.net_file is None) != (self.route_file is None):
-            raise ValueError("--net and --routes (net_file and route_file) go together")
-
     def runs_on(self, controller: str, map_name: str) -> bool:
         """Whether ``controller`` runs on ``map_name`` (always on the junction and user maps)."""
         maps = self.only_maps.get(controller)
@@ -74,9 +67,7 @@ class SweepConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
 def parse_seeds(value: Any, source: str = "<seeds>") -> tuple[int, ...]:
     """'A-B' (inclusive), a single integer, or a list of integers; never empty."""
-    shape_error = SweepConfigError(
-        f"{source}: seeds must be 'A-B', an integer or a list, got {value!r}"
-    )
+    shape_error = ConfigError(f"{source}: seeds must be 'A-B', an integer or a list, got {value!r}")
     if isinstance(value, bool):
         raise shape_error
     if isinstance(value, int):
@@ -90,7 +81,7 @@ def parse_seeds(value: Any, source: str = "<seeds>") -> tuple[int, ...]:
             else:
                 seeds = [int(text)]
         except ValueError as err:
-            raise SweepConfigError(
+            raise ConfigError(
                 f"{source}: seeds must look like 'A-B' or 'N', got {value!r}"
             ) from err
     elif isinstance(value, list | tuple) and all(type(x) is int for x in value):
@@ -98,11 +89,11 @@ def parse_seeds(value: Any, source: str = "<seeds>") -> tuple[int, ...]:
     else:
         raise shape_error
     if not seeds:
-        raise SweepConfigError(f"{source}: the seed range {value!r} is empty")
+        raise ConfigError(f"{source}: the seed range {value!r} is empty")
     if any(s < 0 for s in seeds):
-        raise SweepConfigError(f"{source}: seeds must be >= 0, got {value!r}")
+        raise ConfigError(f"{source}: seeds must be >= 0, got {value!r}")
     if len(set(seeds)) != len(seeds):
-        raise SweepConfigError(f"{source}: seeds repeat in {value!r}")
+        raise ConfigError(f"{source}: seeds repeat in {value!r}")
     return tuple(seeds)
 
 
@@ -111,10 +102,13 @@ def parse_sweep(table: dict[str, Any], source: str = "<sweep>") -> SweepConfig:
     table = dict(table)
     if "seeds" in table:
         table["seeds"] = parse_seeds(table["seeds"], f"{source}: seeds")
-    try:
-        return msgspec.convert(table, SweepConfig)
-    except msgspec.ValidationError as err:
-        raise SweepConfigError(f"{source}: {err}") from None
+    cfg = decode(table, SweepConfig, source)
+    if cfg.min_ready > cfg.workers:
+        raise fail(source, "min_ready", f"{cfg.min_ready} cannot exceed workers ({cfg.workers})")
+    if (cfg.net_file is None) != (cfg.route_file is None):
+        field = "route_file" if cfg.route_file is None else "net_file"
+        raise fail(source, field, "--net and --routes (net_file and route_file) go together")
+    return cfg
 
 
 def load_sweep(path: str | Path) -> SweepConfig:
@@ -122,14 +116,7 @@ def load_sweep(path: str | Path) -> SweepConfig:
     p = Path(path)
     if not p.suffix and not p.exists():
         p = SWEEP_DIR / f"{path}.toml"
-    if not p.is_file():
-        raise SweepConfigError(f"sweep config not found: {path}")
-    with p.open("rb") as f:
-        try:
-            table = tomllib.load(f)
-        except tomllib.TOMLDecodeError as err:
-            raise SweepConfigError(f"{p}: not valid TOML: {err}") from err
-    return parse_sweep(table, str(p))
+    return parse_sweep(read_toml(p, "sweep config"), str(p))
 
 
 def resolve_path(path: str | Path) -> Path:

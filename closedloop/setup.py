@@ -20,7 +20,7 @@ from closedloop.files import config_hash
 from closedloop.protocol import SweepConfig, SweepConfigError, resolve_path
 from closedloop.records import run_key
 from sumo_bridge import Scenario, load_scenario, sumo_version
-from sumo_bridge.scenario import SCENARIO_DIR, NetworkFiles, parse_scenario
+from sumo_bridge.scenario import SCENARIO_DIR, NetworkFiles, facts, parse_scenario
 from traffic_control import registry
 from traffic_control.controller import Controller
 from traffic_control.network import plan_arrays
@@ -157,13 +157,13 @@ def scenario_hash(scenario: Scenario, max_time: float) -> str:
     if isinstance(scenario.network, NetworkFiles):
         paths = (scenario.network.net_file, *scenario.network.route_files)
         files = [hashlib.sha256(Path(p).read_bytes()).hexdigest() for p in paths]
-    disturbances = asdict(scenario.disturbances)
+    disturbances = facts(scenario.disturbances)
     if disturbances.get("noise", True):  # the default: keys as before the field existed
         disturbances.pop("noise", None)
     return config_hash(
         scenario.content_hash(),
         disturbances,
-        asdict(scenario.simulation),
+        facts(scenario.simulation),
         sumo_version(),
         files,
         max_time,

@@ -19,13 +19,14 @@ The fitted values are written into a scenario TOML between two marker lines
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import msgspec
 import numpy as np
 from scipy import optimize, stats
 
+from sumo_bridge.config import read_toml
 from sumo_bridge.generate import profile_cdf, stream_departures
 from sumo_bridge.scenario import Demand, Profile, Scenario, Stream, parse_scenario
 
@@ -80,7 +81,7 @@ def _replicate(profiles: list[Profile], counts: list[int], shape: float, key: in
     out = []
     for j, (p, n) in enumerate(zip(profiles, counts, strict=True)):
         demand = Demand(0.0, ((0.0, 1.0),), decimals, key, (), ())
-        s = Stream("", "", n, 0, profile=dataclasses.replace(p, shape=shape))
+        s = Stream("", "", n, 0, profile=msgspec.structs.replace(p, shape=shape))
         out.append(np.round(stream_departures(demand, s, j), decimals))
     return out
 
@@ -150,8 +151,7 @@ def fit_profiles(
 def load_without_profiles(toml_path: str | Path) -> Scenario:
     """A scenario TOML with its streams' profiles removed (they follow m(t)): what a fit starts
     from, whatever state the file's profiles are in."""
-    with open(toml_path, "rb") as f:
-        table = tomllib.load(f)
+    table = read_toml(toml_path, "scenario")
     demand = table.get("demand", {})
     demand.pop("profiles", None)
     for stream in demand.get("streams", []):
@@ -164,10 +164,12 @@ def with_profiles(scenario: Scenario, profiles: dict[int, Profile | None]) -> Sc
     demand = scenario.demand
     assert demand is not None
     streams = tuple(
-        dataclasses.replace(s, profile=profiles[i]) if i in profiles else s
+        msgspec.structs.replace(s, profile=profiles[i]) if i in profiles else s
         for i, s in enumerate(demand.streams)
     )
-    return dataclasses.replace(scenario, demand=dataclasses.replace(demand, streams=streams))
+    return msgspec.structs.replace(
+        scenario, demand=msgspec.structs.replace(demand, streams=streams)
+    )
 
 
 def generated_departures(scenario: Scenario) -> dict[tuple[str, str], np.ndarray]:

@@ -15,24 +15,23 @@ from __future__ import annotations
 import functools
 import json
 import os
-import tomllib
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import msgspec
+
+from sumo_bridge.config import ConfigError, fail, read_toml
 from sumo_bridge.scenario import (
     BUSIEST,
+    RESCO_TABLE,
     Disturbances,
     NetworkFiles,
     Scenario,
-    ScenarioError,
     Signals,
-    SimulationOptions,
     _disturbances,
-    _fail,
     _resolve_path,
-    _Scenario,
     parse_scenario,
 )
 from sumo_bridge.signals import (
@@ -48,48 +47,41 @@ STATE_LETTERS = frozenset("rRyYgGsuoO")  # SUMO's signal state letters
 PROTOCOL_TABLES = frozenset({"name", "simulation", "signals", "disturbances"})
 
 
-def network_scenario(source: str, raw: _Scenario, network: Any) -> Scenario:
-    """A `[signals]` scenario from its converted table: the table's own checks, then those
-    against its net and routes (`check_network_scenario`)."""
-    for key, value in (("signal", raw.signal), ("directions", raw.directions),
+def network_scenario(source: str, raw: Scenario, disturbances: Any) -> Scenario:
+    """A `[signals]` scenario from its decoded table (``disturbances``: its `[disturbances]`
+    table, over the network default): the table's own checks, normalised, then those against
+    its net and routes (`check_network_scenario`)."""
+    for key, value in (("signal", raw.signal), ("directions", raw.directions or None),
                        ("demand", raw.demand), ("vtypes", raw.vtypes or None)):  # fmt: skip
         if value is not None:
-            raise _fail(source, key, "a network scenario's [signals] replaces this table")
-    if not isinstance(network, NetworkFiles):
-        raise _fail(source, "network.kind", "a network scenario needs a 'files' network")
+            raise fail(source, key, "a network scenario's [signals] replaces this table")
+    if not isinstance(raw.network, NetworkFiles):
+        raise fail(source, "network.kind", "a network scenario needs a 'files' network")
     sig, sim = raw.signals, raw.simulation
     assert sig is not None
     if sig.yellow_s >= sim.decision_interval:
-        raise _fail(
+        raise fail(
             source, "signals.yellow_s",
             f"{sig.yellow_s} s must be shorter than the decision interval "
             f"({sim.decision_interval} s)",
         )  # fmt: skip
     if sim.end <= sim.begin:
-        raise _fail(source, "simulation.end", "must be after simulation.begin")
+        raise fail(source, "simulation.end", "must be after simulation.begin")
     listed = isinstance(sig.greens, dict)
     if sig.greens == "resco" and not sig.resco_map:
-        raise _fail(source, "signals.resco_map", 'greens = "resco" needs the map\'s key')
-    signals = Signals(
-        controlled=() if sig.controlled == "all" else tuple(sig.controlled),
-        greens="derived" if listed else sig.greens,  # type: ignore[arg-type]
-        listed=tuple(sig.greens.items()) if listed else (),  # type: ignore[union-attr]
-        resco_map=sig.resco_map or "",
-        resco_table=_resolve_path(sig.resco_table) if sig.greens == "resco" else "",
-        yellow_s=sig.yellow_s,
+        raise fail(source, "signals.resco_map", 'greens = "resco" needs the map\'s key')
+    signals = msgspec.structs.replace(
+        sig,
+        controlled=() if sig.controlled == "all" else sig.controlled,
+        greens="derived" if listed else sig.greens,
+        listed=tuple(sig.greens.items()) if listed else sig.listed,  # type: ignore[union-attr]
+        resco_table=_resolve_path(sig.resco_table or RESCO_TABLE) if sig.greens == "resco" else "",
     )
-    scenario = Scenario(
-        name=raw.name,
-        network=network,
-        signal=None,
-        directions=(),
-        simulation=SimulationOptions(
-            sim.begin, sim.end, sim.time_to_teleport, sim.decision_interval, sim.sumo_options
-        ),
-        disturbances=_disturbances(
-            source, "disturbances", raw.disturbances, Disturbances(accident_edge=BUSIEST)
-        ),
+    base = Disturbances(accident_edge=BUSIEST)
+    scenario = msgspec.structs.replace(
+        raw,
         signals=signals,
+        disturbances=_disturbances(source, "disturbances", disturbances, base),
     )
     check_network_scenario(scenario, source)
     return scenario
@@ -137,6 +129,28 @@ def _resco_table(stamp: tuple[str, float, int]) -> dict:
         return json.load(f)
 
 
+def _xml(source: str, field: str, path: str, read: Any) -> Any:
+    """``read(_stamp(path))``; a file that is not well-formed XML is a ConfigError naming it."""
+    try:
+        return read(_stamp(path))
+    except ET.ParseError as err:
+        raise fail(source, field, f"{path} is not well-formed XML: {err}") from None
+
+
+def check_junction_files(scenario: Scenario, source: str) -> None:
+    """A junction on a user's files: its net is well-formed XML and holds the scenario's edges
+    and light (sumo_bridge.generate.check_network, the check the pool repeats)."""
+    from sumo_bridge.generate import check_network
+
+    net = scenario.network.net_file  # type: ignore[union-attr]
+    try:
+        check_network(scenario, net)
+    except ET.ParseError as err:
+        raise fail(source, "network.net_file", f"{net} is not well-formed XML: {err}") from None
+    except ValueError as err:
+        raise ConfigError(f"{source}: {err}") from None
+
+
 def net_lights(net_file: str) -> dict[str, NetLight]:
     """Every traffic light of a net file (sumo_bridge.signals.read_net_lights, cached)."""
     return _net(_stamp(net_file))[0]
@@ -159,44 +173,44 @@ def _check_greens(source: str, tls: str, states: Sequence[str], light: NetLight)
     where = f"signals.greens.{tls}"
     n = len(light.phases[0][0]) if light.phases else 0
     if not states:
-        raise _fail(source, where, "a light needs at least one green")
+        raise fail(source, where, "a light needs at least one green")
     if len(set(states)) != len(states):
-        raise _fail(source, where, "a green is listed twice")
+        raise fail(source, where, "a green is listed twice")
     for k, state in enumerate(states):
         if len(state) != n:
-            raise _fail(
+            raise fail(
                 source, f"{where}[{k}]",
                 f"state {state!r} has {len(state)} signals; light {tls!r} has {n} links",
             )  # fmt: skip
         if not set(state) <= STATE_LETTERS or "y" in state.lower():
-            raise _fail(source, f"{where}[{k}]", f"{state!r} is not a green state (SUMO letters)")
+            raise fail(source, f"{where}[{k}]", f"{state!r} is not a green state (SUMO letters)")
         if not set(state) & {"g", "G"}:
-            raise _fail(source, f"{where}[{k}]", f"{state!r} shows no green")
+            raise fail(source, f"{where}[{k}]", f"{state!r} shows no green")
 
 
 def check_network_scenario(scenario: Scenario, source: str) -> None:
     """The scenario's lights, greens, RESCO table, routes and accident edge fit its net."""
     sig, files = scenario.signals, scenario.network
     assert sig is not None and isinstance(files, NetworkFiles)
-    lights, edges = _net(_stamp(files.net_file))
     net = files.net_file
+    lights, edges = _xml(source, "network.net_file", net, _net)
     if not lights:
-        raise _fail(source, "network.net_file", f"{net} has no traffic light")
+        raise fail(source, "network.net_file", f"{net} has no traffic light")
     for i, tls in enumerate(sig.controlled):
         if tls not in lights:
-            raise _fail(
+            raise fail(
                 source, f"signals.controlled[{i}]",
                 f"no traffic light {tls!r} in {net} (it has {_few(sorted(lights))})",
             )  # fmt: skip
     if len(set(sig.controlled)) != len(sig.controlled):
-        raise _fail(source, "signals.controlled", "a light is listed twice")
+        raise fail(source, "signals.controlled", "a light is listed twice")
     if sig.greens == "resco":
         try:
             table = _resco_table(_stamp(sig.resco_table))
         except OSError as err:
-            raise _fail(source, "signals.resco_table", f"cannot read it: {err}") from None
+            raise fail(source, "signals.resco_table", f"cannot read it: {err}") from None
         if sig.resco_map not in table["maps"]:
-            raise _fail(
+            raise fail(
                 source, "signals.resco_map",
                 f"{sig.resco_map!r} is not in {sig.resco_table} (maps: {sorted(table['maps'])})",
             )  # fmt: skip
@@ -204,36 +218,36 @@ def check_network_scenario(scenario: Scenario, source: str) -> None:
     listed = dict(sig.listed)
     for tls, states in sig.listed:
         if tls not in lights:
-            raise _fail(source, f"signals.greens.{tls}", f"no traffic light {tls!r} in {net}")
+            raise fail(source, f"signals.greens.{tls}", f"no traffic light {tls!r} in {net}")
         if tls not in order:
-            raise _fail(source, f"signals.greens.{tls}", f"light {tls!r} is not controlled")
+            raise fail(source, f"signals.greens.{tls}", f"light {tls!r} is not controlled")
         _check_greens(source, tls, states, lights[tls])
     for tls in order:
         if tls not in lights:  # a RESCO order naming a light the net lacks
-            raise _fail(
+            raise fail(
                 source, "signals.resco_map",
                 f"the table's light {tls!r} ({sig.resco_map}) is not in {net}",
             )  # fmt: skip
         if sig.greens == "resco" and tls not in listed:
             signals_of = table["maps"][sig.resco_map]["signals"]
             if tls not in signals_of:
-                raise _fail(source, "signals.resco_map", f"the table has no light {tls!r}")
+                raise fail(source, "signals.resco_map", f"the table has no light {tls!r}")
             states = [g["state"] for g in signals_of[tls]["greens"]]
             _check_greens(source, f"{tls} (RESCO table)", states, lights[tls])
     for i, path in enumerate(files.route_files):
-        missing = sorted(_route_edges(_stamp(path)) - edges)
+        missing = sorted(_xml(source, f"network.route_files[{i}]", path, _route_edges) - edges)
         if missing:
-            raise _fail(
+            raise fail(
                 source, f"network.route_files[{i}]",
                 f"{path} uses edges that are not in the network {net}: {_few(missing)}",
             )  # fmt: skip
     edge = scenario.disturbances.accident_edge
     if edge != BUSIEST and edge not in edges:
-        raise _fail(source, "disturbances.accident_edge", f"edge {edge!r} is not in {net}")
+        raise fail(source, "disturbances.accident_edge", f"edge {edge!r} is not in {net}")
     try:
         signal_plans(scenario)
     except SignalError as err:
-        raise _fail(source, "signals", str(err)) from None
+        raise fail(source, "signals", str(err)) from None
 
 
 def _few(names: Sequence[str], n: int = 5) -> str:
@@ -289,16 +303,10 @@ def user_network(
     source = "--net/--routes"
     if signals_file is not None:
         source = str(signals_file)
-        try:
-            with open(signals_file, "rb") as f:
-                protocol = tomllib.load(f)
-        except OSError as err:
-            raise ScenarioError(f"{source}: cannot read the signal protocol: {err}") from None
-        except tomllib.TOMLDecodeError as err:
-            raise ScenarioError(f"{source}: invalid TOML: {err}") from None
+        protocol = read_toml(signals_file, "signal protocol")
         unknown = sorted(set(protocol) - PROTOCOL_TABLES)
         if unknown:
-            raise _fail(
+            raise fail(
                 source, unknown[0], "a signal protocol holds [signals], [simulation] and "
                 "[disturbances] (and a name) only",
             )  # fmt: skip

@@ -1,6 +1,7 @@
 """The settings of the network AIF controllers (configs/models/aif_net.toml): [fit], [model],
-[online] as frozen msgspec Structs, so a wrong type, a value out of range or an unknown field is an
-`AifNetConfigError` naming the file and the field (`$.model.horizon`)."""
+[online] as frozen msgspec Structs decoded by the config layer (sumo_bridge.config), so a wrong
+type, a value out of range or an unknown field is a `ConfigError` naming the file and the field
+(`model.horizon`)."""
 
 from __future__ import annotations
 
@@ -10,8 +11,8 @@ from typing import Annotated, Any, Literal
 
 import msgspec
 
+from sumo_bridge.config import ConfigError, decode, fail, read_toml
 from sumo_bridge.resources import config_dir
-from traffic_control.model_file import read_toml
 
 DEFAULT_CONFIG = config_dir("models", "aif_net.toml")
 FEATURES = ("count", "queue", "approach", "wait")
@@ -21,8 +22,7 @@ NonNeg = Annotated[float, msgspec.Meta(ge=0.0)]
 Feature = Literal["count", "queue", "approach", "wait"]
 
 
-class AifNetConfigError(ValueError):
-    """The aif_net settings are malformed; the message names the source and the field."""
+AifNetConfigError = ConfigError  # the old name
 
 
 class FitSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
@@ -72,31 +72,27 @@ class AifNetSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 def _check(s: AifNetSettings, source: str) -> AifNetSettings:
     fit, model = s.fit, s.model
     if len(set(fit.features)) != len(fit.features):
-        raise AifNetConfigError(f"{source}: $.fit.features has duplicates: {list(fit.features)}")
+        raise fail(source, "fit.features", f"has duplicates: {list(fit.features)}")
     if fit.bins != "quantile":
         edges = fit.bins
         if len(edges) != fit.levels + 1 or any(b <= a for a, b in itertools.pairwise(edges)):
-            raise AifNetConfigError(
-                f"{source}: $.fit.bins must be 'quantile' or {fit.levels + 1} strictly increasing"
-                f" edges (levels + 1), got {list(edges)}"
-            )
+            raise fail(
+                source, "fit.bins",
+                f"must be 'quantile' or {fit.levels + 1} strictly increasing edges (levels + 1), "
+                f"got {list(edges)}",
+            )  # fmt: skip
     if model.pref_mean is not None and len(model.pref_mean) != len(fit.features):
-        raise AifNetConfigError(
-            f"{source}: $.model.pref_mean needs one value per feature ({len(fit.features)}), "
-            f"got {list(model.pref_mean)}"
-        )
+        raise fail(
+            source, "model.pref_mean",
+            f"needs one value per feature ({len(fit.features)}), got {list(model.pref_mean)}",
+        )  # fmt: skip
     if model.depth > model.horizon:
-        raise AifNetConfigError(
-            f"{source}: $.model.depth ({model.depth}) exceeds $.model.horizon ({model.horizon})"
-        )
+        raise fail(source, "model.depth", f"{model.depth} exceeds model.horizon ({model.horizon})")
     return s
 
 
 def settings_from_dict(table: Any, source: str = "aif_net settings") -> AifNetSettings:
-    try:
-        return _check(msgspec.convert(table, AifNetSettings), source)
-    except msgspec.ValidationError as err:
-        raise AifNetConfigError(f"{source}: {err}") from None
+    return _check(decode(table, AifNetSettings, source), source)
 
 
 def settings_dict(s: AifNetSettings) -> dict[str, Any]:
@@ -106,5 +102,4 @@ def settings_dict(s: AifNetSettings) -> dict[str, Any]:
 
 def load_settings(path: str | Path = DEFAULT_CONFIG) -> AifNetSettings:
     """The settings of an aif_net TOML; errors name the file and the field."""
-    table = read_toml(path, "aif_net settings", AifNetConfigError)
-    return settings_from_dict(table, str(path))
+    return settings_from_dict(read_toml(path, "aif_net settings"), str(path))

@@ -40,11 +40,11 @@ import msgspec
 import numpy as np
 import optax
 
+from sumo_bridge.config import ConfigError, decode, read_toml
 from sumo_bridge.resources import config_dir
 from traffic_control import dqn
 from traffic_control.controller import Controller
 from traffic_control.dqn.replay import ReplayBuffer, Transition
-from traffic_control.model_file import read_toml
 from traffic_control.network import LaneObs, PhasePlan, first_best
 
 Array = jax.Array
@@ -60,8 +60,7 @@ Positive = Annotated[int, msgspec.Meta(ge=1)]
 Unit = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
 
 
-class IDQNConfigError(ValueError):
-    """An IDQN config is malformed; the message names the source and the field."""
+IDQNConfigError = ConfigError  # the old name
 
 
 class _Fields(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
@@ -86,10 +85,7 @@ class IDQNConfig(_Fields, frozen=True):
     """IDQN hyperparameters; the defaults are RESCO's (RESCO.md 8). Hashable (static under jit)."""
 
     def __post_init__(self) -> None:
-        try:
-            msgspec.convert(msgspec.structs.asdict(self), _Fields)
-        except msgspec.ValidationError as err:
-            raise IDQNConfigError(f"IDQNConfig: {err}") from None
+        decode(msgspec.structs.asdict(self), _Fields, "IDQNConfig")
         for name in self.__struct_fields__:
             value = getattr(self, name)
             if isinstance(value, float) and not math.isfinite(value):
@@ -134,11 +130,7 @@ class _ModelFile(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
 def load_config(path: str | Path = DEFAULT_CONFIG) -> tuple[IDQNConfig, TrainingProtocol]:
     """(`[idqn]`, `[training]`) of an IDQN model TOML; errors name the file and the field."""
-    table = read_toml(path, "IDQN model", IDQNConfigError)
-    try:
-        spec = msgspec.convert(table, _ModelFile)
-    except msgspec.ValidationError as err:
-        raise IDQNConfigError(f"{path}: {err}") from None
+    spec = decode(read_toml(path, "IDQN model"), _ModelFile, str(path))
     return spec.idqn, spec.training
 
 

@@ -1,8 +1,9 @@
 """The paper's generative model as a validated pytree (SPEC 6.1), built from a plain dict.
 
-No I/O here: `model_from_dict` takes the dict a TOML file parses into (``benchmarks.common`` does
-the file loading) and returns a `TrafficModel` whose leaves are arrays, plus the per-mode settings
-as frozen dataclasses (structure, closed over by the controllers). Errors name the offending field.
+No I/O here: `model_from_dict` takes the dict a TOML file parses into (`traffic_control.model_file`
+reads the file through the config layer) and returns a `TrafficModel` whose leaves are arrays,
+plus the per-mode settings as frozen dataclasses (structure, closed over by the controllers). An
+error is a `sumo_bridge.config.ConfigError` naming the source and the offending field.
 
 Shapes: D = 2 directions (NS, EW), A = 2 actions, S = 6 states, O = 3 observation dimensions.
 """
@@ -23,6 +24,7 @@ from aifjax.observation import gaussian_obs
 from aifjax.preference import gaussian_log_preference
 from aifjax.rollout import RolloutConfig
 from aifjax.types import Model
+from sumo_bridge.config import ConfigError
 from traffic_control.types import NUM_ACTIONS
 
 Array = jax.Array
@@ -250,12 +252,20 @@ def _check_spd(field: str, cov: np.ndarray) -> None:
         raise ValueError(f"model field {field!r} must be positive definite")
 
 
-def model_from_dict(d: Mapping[str, Any]) -> ModelSpec:
-    """Validates a parsed model file (see configs/models/paper.toml) into a `ModelSpec`.
+def model_from_dict(d: Mapping[str, Any], source: str = "<model>") -> ModelSpec:
+    """Validates a parsed model file (see configs/models/paper.toml) into a `ModelSpec`; a bad
+    or missing field is a ConfigError "source: model field '<field>' ...".
 
     Arrays are float64 numpy-backed jax arrays only if x64 is enabled; otherwise jax's default
     float. The numpy values are exactly those of the file.
     """
+    try:
+        return _model_from_dict(d)
+    except (KeyError, ValueError, TypeError) as err:
+        raise ConfigError(f"{source}: {err.args[0] if err.args else err}") from None
+
+
+def _model_from_dict(d: Mapping[str, Any]) -> ModelSpec:
     if "model" not in d:
         raise KeyError("model field 'model' is missing")
     m = d["model"]
@@ -375,13 +385,12 @@ def log_preference(model: TrafficModel) -> Array:
     return -0.5 * (obs_dim * jnp.log(2.0 * jnp.pi) + log_det + trace + maha)
 
 
-def controller_rollout(horizon: int, cycle: bool = True, lagged: bool = True) -> RolloutConfig:
-    """The AIF controllers' rollout structure: the lagged greedy continuation (SPEC 6.2 step 4;
-    ``lagged`` False: the argmin at the current belief), checked for a repeating carry
-    (CYCLE_LAG, CYCLE_FROM) unless ``cycle`` is False (every step scored; performance only)."""
+def controller_rollout(horizon: int, cycle: bool = True) -> RolloutConfig:
+    """The AIF controllers' rollout structure, checked for a repeating carry (CYCLE_LAG,
+    CYCLE_FROM) unless ``cycle`` is False (every step scored; performance only); the
+    continuation's rule is ``aif_scoring.continuation``."""
     return RolloutConfig(
         horizon=horizon,
-        lagged=lagged,
         unroll=4,
         cycle=CYCLE_LAG if cycle else 0,
         cycle_from=CYCLE_FROM,

@@ -1,9 +1,9 @@
-"""The traffic model's TOML files (configs/models/*.toml): read into a validated `ModelSpec`,
-written back with floats that read back bit for bit."""
+"""The traffic model's TOML files (configs/models/*.toml): read through the config layer
+(sumo_bridge.config) into a validated `ModelSpec`, written back with floats that read back bit for
+bit."""
 
 from __future__ import annotations
 
-import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import tomli_w
 
+from sumo_bridge.config import read_toml
 from sumo_bridge.resources import config_dir
 from traffic_control.model import ModelSpec, model_from_dict
 
@@ -18,26 +19,10 @@ CONFIG_DIR = config_dir("models")
 PAPER_MODEL = CONFIG_DIR / "paper.toml"
 
 
-def read_toml(path: str | Path, what: str, error: type[ValueError] = ValueError) -> dict[str, Any]:
-    """A TOML file as a dict; a missing file (FileNotFoundError) or bad TOML (``error``) is an
-    error naming the file."""
-    path = Path(path)
-    try:
-        with path.open("rb") as f:
-            return tomllib.load(f)
-    except FileNotFoundError as err:
-        raise FileNotFoundError(f"{what} file not found: {path}") from err
-    except tomllib.TOMLDecodeError as err:
-        raise error(f"{path}: not valid TOML: {err}") from err
-
-
 def load_model(path: str | Path = PAPER_MODEL) -> ModelSpec:
-    """Reads a model TOML file into a validated `ModelSpec`; errors name the file and field."""
-    data = read_toml(path, "model")
-    try:
-        return model_from_dict(data)
-    except (KeyError, ValueError) as err:
-        raise type(err)(f"{path}: {err.args[0] if err.args else err}") from err
+    """Reads a model TOML file into a validated `ModelSpec`; errors (ConfigError) name the file
+    and field."""
+    return model_from_dict(read_toml(path, "model"), str(path))
 
 
 def plain(value: Any) -> Any:

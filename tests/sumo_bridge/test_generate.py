@@ -8,12 +8,12 @@ and vehicle type) at alpha = 0.05; the generator is seeded, so the outcome is fi
 """
 
 import collections
-import dataclasses
 import re
 import tomllib
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 from scipy import stats
@@ -174,13 +174,15 @@ def test_build_scenario__user_files_checked_against_scenario(reference_dir):
     sc = load_scenario("reference")
     files = build_scenario(sc)
     assert files.net_file == str(reference_dir / "sumo" / "intersection2.net.xml")
-    bad = dataclasses.replace(sc, directions=(("north_in", "nowhere_in"), sc.directions[1]))
+    bad = msgspec.structs.replace(sc, directions=(("north_in", "nowhere_in"), sc.directions[1]))
     with pytest.raises(ValueError, match=r"directions\.NS: edges \['nowhere_in'\]"):
         build_scenario(bad)
-    bad = dataclasses.replace(sc, signal=dataclasses.replace(sc.signal, action_phases=(0, 7)))
+    bad = msgspec.structs.replace(
+        sc, signal=msgspec.structs.replace(sc.signal, action_phases=(0, 7))
+    )
     with pytest.raises(ValueError, match="action_phases"):
         build_scenario(bad)
-    bad = dataclasses.replace(sc, signal=dataclasses.replace(sc.signal, tls_id="west"))
+    bad = msgspec.structs.replace(sc, signal=msgspec.structs.replace(sc.signal, tls_id="west"))
     with pytest.raises(ValueError, match="tls_id 'west'"):
         build_scenario(bad)
 

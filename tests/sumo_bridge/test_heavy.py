@@ -1,9 +1,9 @@
 """The heavy-vehicle profile fit (sumo_bridge.heavy): histogram profiles, the gap shape recovered
 from synthetic streams of known shape, and the TOML block written in place."""
 
-import dataclasses
 import shutil
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -59,12 +59,12 @@ def test_fit_profiles__published_counts_and_shape(reference_dir):
         assert p.weights == tuple(float(c) for c in np.histogram(t, np.asarray(EDGES))[0])
         assert p.name == f"{s.vtype}_{s.route}"
     assert fit.shape == pytest.approx(1.56, abs=0.15)  # more regular than Poisson (1)
-    bad = dataclasses.replace(
+    bad = msgspec.structs.replace(
         scenario,
-        demand=dataclasses.replace(
+        demand=msgspec.structs.replace(
             scenario.demand,
             streams=tuple(
-                dataclasses.replace(s, count=s.count + 1) if s.vtype == "truck" else s
+                msgspec.structs.replace(s, count=s.count + 1) if s.vtype == "truck" else s
                 for s in scenario.demand.streams
             ),
         ),

@@ -1,11 +1,11 @@
 """Network scenarios: the eight RESCO maps' TOMLs, a user's own network, and the errors that bad
 input gives before any run (no SUMO here)."""
 
-import dataclasses
 import re
 import tomllib
 from pathlib import Path
 
+import msgspec
 import pytest
 
 from sumo_bridge import ScenarioError, load_scenario, signal_plans, user_network
@@ -57,8 +57,8 @@ def test_disturbances__s0_is_clean_and_s1_to_s4_keep_their_content():
     for name in ("S1", "S2", "S3", "S4"):
         d = load_disturbances(name)
         assert d.noise  # the sensor stays on
-        fields = {k: v for k, v in dataclasses.asdict(d).items() if k != "noise"}
-        base = dataclasses.asdict(Disturbances())
+        fields = {k: v for k, v in msgspec.structs.asdict(d).items() if k != "noise"}
+        base = msgspec.structs.asdict(Disturbances())
         assert fields.keys() == {k for k in base if k != "noise"}
     s4 = load_scenario("resco/cologne8", "S4").disturbances
     assert s4.accident and s4.weather and s4.accident_edge == "busiest"  # the map's edge kept
@@ -66,8 +66,8 @@ def test_disturbances__s0_is_clean_and_s1_to_s4_keep_their_content():
 
 def test_content_hash__a_network_protocol_is_part_of_it():
     sc = load_scenario("resco/cologne8")
-    other = dataclasses.replace(sc.signals, yellow_s=2)
-    assert dataclasses.replace(sc, signals=other).content_hash() != sc.content_hash()
+    other = msgspec.structs.replace(sc.signals, yellow_s=2)
+    assert msgspec.structs.replace(sc, signals=other).content_hash() != sc.content_hash()
     assert load_scenario("resco/cologne8", "S4").content_hash() == sc.content_hash()
 
 
@@ -144,7 +144,7 @@ def test_user_network__missing_files_are_named(resco_dir, tmp_path):
     with pytest.raises(ScenarioError, match=r"network\.route_files\[0\]: file not found"):
         user_network(resco_dir / "cologne8" / "cologne8.net.xml", tmp_path / "none.rou.xml")
     d = resco_dir / "cologne8"
-    with pytest.raises(ScenarioError, match="cannot read the signal protocol"):
+    with pytest.raises(ScenarioError, match=r"none\.toml: signal protocol file not found"):
         user_network(d / "cologne8.net.xml", d / "cologne8.rou.xml", tmp_path / "none.toml")
 
 

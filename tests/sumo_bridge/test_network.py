@@ -3,10 +3,10 @@ lights left to their programs, RESCO's wait bookkeeping, the trip metrics agains
 sumo_bridge.delay, streaming, supervision and the benchmark floors. Runs are a few hundred
 simulated seconds (`end = begin + seconds`)."""
 
-import dataclasses
 import os
 import xml.etree.ElementTree as ET
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -26,8 +26,8 @@ pytestmark = pytest.mark.usefixtures("no_orphans")
 def short(scenario, seconds: float, **simulation):
     """`scenario` (a RESCO map's name or a Scenario) ending `seconds` after its begin."""
     sc = load_scenario(f"resco/{scenario}") if isinstance(scenario, str) else scenario
-    sim = dataclasses.replace(sc.simulation, end=sc.simulation.begin + seconds, **simulation)
-    return dataclasses.replace(sc, simulation=sim)
+    sim = msgspec.structs.replace(sc.simulation, end=sc.simulation.begin + seconds, **simulation)
+    return msgspec.structs.replace(sc, simulation=sim)
 
 
 def cycling(plans):
@@ -233,11 +233,11 @@ def test_program_policy__the_floors_run_the_same_traffic():
 
 def test_disturbances__weather_window_and_accident_on_the_busiest_approach():
     sc = short("cologne8", 300)
-    d = dataclasses.replace(
+    d = msgspec.structs.replace(
         load_scenario("resco/cologne8", "S4").disturbances,
         weather_start=100.0, weather_end=200.0, accident_arm_time=60.0, accident_duration_s=100.0,
     )  # fmt: skip
-    sc = dataclasses.replace(sc, disturbances=d)
+    sc = msgspec.structs.replace(sc, disturbances=d)
     with SumoPool(sc, workers=1) as pool:
         (result,) = run_batch(sc, [1], cycling(pool.plans), pool=pool)
     t = result.trace["time"] - sc.simulation.begin

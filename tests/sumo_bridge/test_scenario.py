@@ -1,8 +1,8 @@
 """Scenario configs: loading, disturbance sets, validation errors that name the field."""
 
-import dataclasses
 import tomllib
 
+import msgspec
 import pytest
 
 from sumo_bridge.scenario import (
@@ -71,8 +71,8 @@ def test_load_disturbances__unknown_set_is_named():
 
 def test_content_hash__changes_with_demand():
     sc = load_scenario("paper")
-    demand = dataclasses.replace(sc.demand, seed=sc.demand.seed + 1)
-    assert dataclasses.replace(sc, demand=demand).content_hash() != sc.content_hash()
+    demand = msgspec.structs.replace(sc.demand, seed=sc.demand.seed + 1)
+    assert msgspec.structs.replace(sc, demand=demand).content_hash() != sc.content_hash()
 
 
 @pytest.mark.parametrize(

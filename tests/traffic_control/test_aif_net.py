@@ -188,10 +188,10 @@ def test_online__lr_zero_and_no_forgetting_leave_the_counts():
 def test_settings__errors_name_the_file_and_field(tmp_path):
     bad = tmp_path / "m.toml"
     bad.write_text("[model]\nhorizon = 0\n")
-    with pytest.raises(AifNetConfigError, match=r"m\.toml.*\$\.model\.horizon"):
+    with pytest.raises(AifNetConfigError, match=r"m\.toml: model\.horizon"):
         load_settings(bad)
     bad.write_text("[fit]\nlevels = 3\nbins = [0, 1, 2]\n")
-    with pytest.raises(AifNetConfigError, match=r"\$\.fit\.bins"):
+    with pytest.raises(AifNetConfigError, match=r"fit\.bins"):
         load_settings(bad)
     bad.write_text("[online]\nspeed = 1\n")
     with pytest.raises(AifNetConfigError, match="speed"):

@@ -101,9 +101,9 @@ def test_config__bad_field_names_the_field(table, field):
 @pytest.mark.parametrize(
     ("text", "where"),
     [
-        ("[dqn]\ngamma = 2.0\n", r"\$\.dqn\.gamma"),
+        ("[dqn]\ngamma = 2.0\n", r"dqn\.gamma"),
         ("[dqn]\nhidden = [128, 128]\nbatchsize = 64\n", "batchsize"),
-        ("[training]\nepisodes = {S1 = 10}\n", r"S2.*\$\.training\.episodes"),
+        ("[training]\nepisodes = {S1 = 10}\n", r"training\.episodes: .*S2"),
         ("[training]\nepisodes = {S1 = 1, S2 = 1, S3 = 1, S4 = 0}\n", r"episodes\.S4"),
         ("[training]\ncheckpoint_every = 0\n", "checkpoint_every"),
         ("[training]\nseed_base = '42000'\n", "seed_base"),

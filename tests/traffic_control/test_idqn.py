@@ -167,7 +167,7 @@ def test_load_config__repo_toml_is_resco_and_unknown_fields_are_named(tmp_path):
     with pytest.raises(idqn.IDQNConfigError, match=r"gama"):
         idqn.load_config(bad)
     bad.write_text("[idqn]\ngamma = 1.5\n")
-    with pytest.raises(idqn.IDQNConfigError, match=r"\$\.idqn\.gamma"):
+    with pytest.raises(idqn.IDQNConfigError, match=r"idqn\.gamma"):
         idqn.load_config(bad)
 
 

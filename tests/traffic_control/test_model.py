@@ -11,6 +11,7 @@ from scipy.stats import multivariate_normal
 
 import aifjax as ax
 from aifjax.epistemic import gaussian_mi_table
+from sumo_bridge.config import ConfigError
 from traffic_control.model import (
     core_model,
     log_preference,
@@ -126,7 +127,9 @@ def test_model_from_dict__bad_field_is_named(raw, path, value, match):
 def test_model_from_dict__missing_field_is_named(raw):
     bad = copy.deepcopy(raw)
     del bad["model"]["preference"]["cov"]
-    with pytest.raises(KeyError, match=r"model\.preference\.cov"):
+    with pytest.raises(
+        ConfigError, match=r"<model>: model field 'model\.preference\.cov' is missing"
+    ):
         model_from_dict(bad)
 
 

@@ -1,8 +1,8 @@
 """The DQN's configuration (SPEC 7) and its training protocol: configs/models/dqn.toml.
 
-Both tables are frozen msgspec Structs: the TOML is converted with `msgspec.convert`, so a wrong
-type, a value out of range or an unknown field is a `DQNConfigError` naming the file and the field
-(`$.dqn.gamma`). Constructing a `DQNConfig` in Python is validated the same way.
+Both tables are frozen msgspec Structs decoded by the config layer (sumo_bridge.config), so a wrong
+type, a value out of range or an unknown field is a `ConfigError` naming the file and the field
+(`dqn.gamma`). Constructing a `DQNConfig` in Python is validated the same way.
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ from typing import Annotated, Any
 
 import msgspec
 
+from sumo_bridge.config import ConfigError, decode, read_toml
 from sumo_bridge.resources import config_dir
-from traffic_control.model_file import read_toml
 
 DEFAULT_CONFIG = config_dir("models", "dqn.toml")
 SCENARIOS = ("S1", "S2", "S3", "S4")
@@ -23,8 +23,7 @@ Positive = Annotated[int, msgspec.Meta(ge=1)]
 Unit = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
 
 
-class DQNConfigError(ValueError):
-    """A DQN config or training protocol is malformed; the message names the source and field."""
+DQNConfigError = ConfigError  # the old name
 
 
 class _Fields(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
@@ -50,16 +49,13 @@ class DQNConfig(_Fields, frozen=True):
     def __post_init__(self) -> None:
         # Direct construction is checked against the same annotations as the TOML (the base
         # class has no __post_init__, so this does not recurse).
-        try:
-            msgspec.convert(msgspec.structs.asdict(self), _Fields)
-        except msgspec.ValidationError as err:
-            raise DQNConfigError(f"DQNConfig: {err}") from None
+        decode(msgspec.structs.asdict(self), _Fields, "DQNConfig")
         for name in self.__struct_fields__:
             value = getattr(self, name)
             if isinstance(value, float) and not math.isfinite(value):
-                raise DQNConfigError(f"DQNConfig: {name} must be finite, got {value!r}")
+                raise ConfigError(f"DQNConfig: {name} must be finite, got {value!r}")
         if self.learning_starts > self.buffer_capacity:
-            raise DQNConfigError(
+            raise ConfigError(
                 f"DQNConfig: learning_starts ({self.learning_starts}) exceeds buffer_capacity "
                 f"({self.buffer_capacity})"
             )
@@ -78,10 +74,7 @@ def config_to_dict(cfg: msgspec.Struct) -> dict[str, Any]:
 
 def config_from_dict(table: Any, source: str = "DQN config") -> DQNConfig:
     """A `DQNConfig` from a flat mapping (the `[dqn]` table); missing keys take SPEC 7's values."""
-    try:
-        return msgspec.convert(table, DQNConfig)
-    except msgspec.ValidationError as err:
-        raise DQNConfigError(f"{source}: {err}") from None
+    return decode(table, DQNConfig, source)
 
 
 class Episodes(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
@@ -107,9 +100,7 @@ class TrainingProtocol(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
     def episodes_for(self, scenario: str) -> int:
         if scenario not in SCENARIOS:
-            raise DQNConfigError(
-                f"scenario must be one of {', '.join(SCENARIOS)}, got {scenario!r}"
-            )
+            raise ConfigError(f"scenario must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
         return getattr(self.episodes, scenario)
 
     def replace(self, **changes: Any) -> TrainingProtocol:
@@ -123,9 +114,5 @@ class _ModelFile(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
 def load_config(path: str | Path = DEFAULT_CONFIG) -> tuple[DQNConfig, TrainingProtocol]:
     """(`[dqn]` as DQNConfig, `[training]` as TrainingProtocol) of a DQN model TOML."""
-    table = read_toml(path, "DQN model", DQNConfigError)
-    try:
-        spec = msgspec.convert(table, _ModelFile)
-    except msgspec.ValidationError as err:
-        raise DQNConfigError(f"{path}: {err}") from None
+    spec = decode(read_toml(path, "DQN model"), _ModelFile, str(path))
     return spec.dqn, spec.training
