@@ -1,6 +1,6 @@
 """An optax-like active-inference agent: ``init`` / ``step`` as pure functions in a NamedTuple.
 
-One step (SPEC 6.3): infer states (log-space Bayes update of the carried prior with the
+One step: infer states (log-space Bayes update of the carried prior with the
 observation), plan (expected free energy of every policy: exhaustive to depth K, or each first
 action followed by a greedy continuation to horizon H), act (best policy's first action, or a draw
 from the first-action marginal of q(pi) = softmax(-precision * G + log E) at action precision
@@ -55,7 +55,6 @@ class AgentConfig:
       transitions times ``prior_counts``) and the model's transitions are replaced by their
       mean each step. lr, forget: learning rate eta and forgetting factor omega
       (``aifjax.learning.learn_transitions``).
-    lagged: the greedy continuation's choice rule (see ``RolloutConfig.lagged``).
     unroll: scan unroll of the greedy rollout (performance only).
     cycle, cycle_from: stop scoring a greedy rollout once its carry repeats (see
       ``RolloutConfig.cycle``; 0 = off; performance only: the same actions, sums to rounding).
@@ -70,7 +69,6 @@ class AgentConfig:
     lam: float = 0.5
     selection: Literal["deterministic", "stochastic"] = "deterministic"
     precision: float = 16.0
-    lagged: bool = False
     unroll: int = 5
     cycle: int = 0
     cycle_from: int = 0
@@ -107,7 +105,11 @@ class AgentConfig:
     def rollout(self) -> RolloutConfig:
         """The greedy planner's rollout structure."""
         return RolloutConfig(
-            self.horizon, self.gamma, self.lagged, self.unroll, self.cycle, self.cycle_from
+            horizon=self.horizon,
+            gamma=self.gamma,
+            unroll=self.unroll,
+            cycle=self.cycle,
+            cycle_from=self.cycle_from,
         )
 
 
@@ -121,7 +123,7 @@ class AgentState(NamedTuple):
 
 
 class AgentTrace(NamedTuple):
-    """Everything needed to read off why an action was chosen (SPEC 6.4)."""
+    """Everything needed to read off why an action was chosen."""
 
     prior: Array  # (F, S) belief before the observation
     posterior: Array  # (F, S) belief after it
@@ -149,8 +151,10 @@ def make_agent(config: AgentConfig = AgentConfig()) -> Agent:
     """Build an ``Agent`` whose ``init``/``step`` close over ``config``.
 
     The pragmatic weights of the factors are equal (PV is the plain sum over factors); a caller
-    that needs other weights composes the pieces itself, as ``traffic_control.aif`` does with
-    ``log_infer_states``, ``load_score_fn`` (weights from a carried load) and ``greedy_rollout``.
+    that needs other weights or another continuation composes the pieces itself:
+    ``aifjax.filtering.log_infer_states``, a ``ScoreFn`` written on ``one_step_efe`` (weights
+    carried along the rollout in its aux, for instance) and ``greedy_rollout`` with its
+    ``ChoiceFn``.
     """
     rollout = config.rollout()
     score = model_score_fn(config.lam, config.contract)

@@ -1,4 +1,4 @@
-"""Expected free energy over policies (SPEC 6.3).
+"""Expected free energy over policies.
 
 Two planners, both returning the per-policy components so a caller can build a decision trace:
 
@@ -6,11 +6,15 @@ Two planners, both returning the per-policy components so a caller can build a d
     (``enumerate_policies``), scored by G(pi) = sum_t gamma^t g_t with the belief predicted
     through the policy's transitions.
 (b) ``aifjax.rollout.greedy_efe``: each first action followed by a greedy continuation to horizon
-    H, over a one-step ``ScoreFn``: ``model_score_fn`` (constant pragmatic weights) or
-    ``load_score_fn`` (weights from a load carried along the rollout) are the paper-faithful ones.
+    H, over a one-step ``ScoreFn``: ``model_score_fn`` (constant pragmatic weights), or one the
+    caller writes on ``one_step_efe`` (e.g. with weights carried along the rollout in its aux).
 
-Paper-faithful one-step terms for a predicted belief q_a = b @ B_a under joint action a:
-  PV_a = sum_f w_f E_{q_af}[log P(s_f)], EV_a = sum_f I(S_f; O_f | q_af), G_a = -(PV_a + lam EV_a).
+One-step terms for a predicted belief q_a = b @ B_a under joint action a: the expected free
+energy split into pragmatic and epistemic value, with the preference P(s) over states (Friston
+et al., 2015, Cognitive Neuroscience 6(4); Da Costa et al., 2020, J. Math. Psychol. 99):
+  PV_a = sum_f w_f E_{q_af}[log P(s_f)]   (pragmatic value, per-factor weights w_f),
+  EV_a = sum_f I(S_f; O_f | q_af)          (epistemic value: expected information gain),
+  G_a = -(PV_a + lam EV_a).
 Discounting: the t-th step of a policy (t = 0 first) is weighted gamma^t.
 Shapes: F factors, S states, A joint actions, P policies, K depth, H horizon.
 """
@@ -46,13 +50,13 @@ kernels per step, fastest for a single unbatched call on CPU.
 """
 
 
-def contract(spec: str, x: Array, y: Array, how: Contraction) -> Array:
-    """``jnp.einsum(spec, x, y)`` for two operands, lowered as a dot or as a fused reduction."""
+def contract(subscripts: str, x: Array, y: Array, how: Contraction) -> Array:
+    """``jnp.einsum(subscripts, x, y)`` for two operands, lowered as a dot or a fused reduction."""
     if how == "dot":
-        return jnp.einsum(spec, x, y)
+        return jnp.einsum(subscripts, x, y)
     if how != "fused":
         raise ValueError(f"contraction must be 'dot' or 'fused', got {how!r}")
-    ins, out = spec.split("->")
+    ins, out = subscripts.split("->")
     lx, ly = ins.split(",")
     letters = "".join(dict.fromkeys(lx + ly))  # union, first-seen order
 
@@ -93,18 +97,15 @@ def one_step_efe(
     weights: Array,
     lam: float | Array,
     how: Contraction = "dot",
-    rescale: bool = False,
 ) -> tuple[EFEComponents, Array]:
-    """Paper-faithful one-step terms for every joint action (SPEC 6.3).
+    """One-step PV, EV and G = -(PV + lam EV) of every joint action (see the module docstring).
 
     Args:
       model: the generative model.
       belief: (F, S) current belief.
-      weights: (F,) pragmatic weight of each factor (e.g. load shares; ones for a plain sum).
+      weights: (F,) pragmatic weight of each factor (ones for a plain sum).
       lam: epistemic weight lambda (a float or a () array).
       how: lowering of the contractions (performance only, see ``Contraction``).
-      rescale: divide PV and EV each by |its sum over the actions| (a zero sum is left alone),
-        as the published code does (SPEC 6.3, a reported setting).
 
     Returns:
       (EFEComponents with (A,) leaves, predicted beliefs (A, F, S)).
@@ -115,18 +116,11 @@ def one_step_efe(
     ev_af = _information_gain_all(model, q, how)
     pv = jnp.sum(pv_af * weights[None, :], axis=-1)
     ev = jnp.sum(ev_af, axis=-1)
-    if rescale:
-        pv = pv / _nonzero(jnp.abs(jnp.sum(pv)))
-        ev = ev / _nonzero(jnp.abs(jnp.sum(ev)))
     return EFEComponents(pv=pv, ev=ev, g=-(pv + lam * ev)), q
 
 
-def _nonzero(x: Array) -> Array:
-    return jnp.where(x > 0, x, 1.0)
-
-
 def model_score_fn(lam: float, how: Contraction = "dot") -> ScoreFn:
-    """The paper-faithful ScoreFn for ``greedy_efe`` with constant pragmatic weights.
+    """The ScoreFn of ``one_step_efe`` for ``greedy_efe``, with constant pragmatic weights.
 
     params = (model, weights (F,)); belief (F, S); aux is unused (pass ``None``).
     """
@@ -135,30 +129,6 @@ def model_score_fn(lam: float, how: Contraction = "dot") -> ScoreFn:
         model, weights = params
         comps, q = one_step_efe(model, belief, weights, lam, how)
         return OneStep(g=comps.g, components=comps, next_belief=q, next_aux=aux)
-
-    return score
-
-
-def load_shares(loads: Array) -> Array:
-    """(F,) each factor's share loads / sum(loads) of a nonnegative load; equal shares at 0."""
-    total = jnp.sum(loads)
-    safe = jnp.where(total > 0, total, 1.0)
-    return jnp.where(total > 0, loads / safe, jnp.full_like(loads, 1.0 / loads.shape[0]))
-
-
-def load_score_fn(lam: float | Array, how: Contraction = "dot", rescale: bool = False) -> ScoreFn:
-    """The paper-faithful ScoreFn with pragmatic weights from a load carried along the rollout.
-
-    params = (model, state_load (S,)): the load of each state (e.g. its mean vehicle count);
-    belief (F, S); aux = loads (F,), the current load of each factor (e.g. the observed counts).
-    PV weights = ``load_shares(aux)``; the next aux is the expected load q_af . state_load of each
-    predicted factor belief. ``rescale`` as in ``one_step_efe``.
-    """
-
-    def score(params: tuple[Model, Array], belief: Array, loads: Array) -> OneStep:
-        model, state_load = params
-        comps, q = one_step_efe(model, belief, load_shares(loads), lam, how, rescale)
-        return OneStep(g=comps.g, components=comps, next_belief=q, next_aux=q @ state_load)
 
     return score
 

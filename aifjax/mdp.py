@@ -21,8 +21,7 @@ log-likelihood is the Gaussian density, its preference a per-state log preferenc
 ``aifjax.gaussian_log_preference``), its information gain the pairwise-KL estimate of
 ``aifjax.epistemic``, and it learns by the NIW update (``Learned.p_a[m]`` an ``NIW``); outcomes
 are then passed as a tuple, one entry per modality (an int index or an (O,) vector).
-(Over 400 lines: the model, its inference, planning and learning share the dependency
-bookkeeping.)
+(One module: the model, its inference, planning and learning share the dependency bookkeeping.)
 
 Shapes: F state factors, M modalities, C control factors, S_f, O_m, U_c their sizes, P policies,
 K depth.

@@ -1,7 +1,9 @@
 """Pragmatic value: log preference per state and its expectation under a belief.
 
 For a Gaussian preference N(mu*, Sigma*) over Gaussian observations o | s_j ~ N(mu_j, Sigma_j), the
-expected log preference of state j is the closed form of SPEC Eq. 7:
+expected log preference of state j is the negative cross-entropy of the two Gaussians, in closed
+form by E[(o - m)^T M (o - m)] = (mu_j - m)^T M (mu_j - m) + tr(M Sigma_j) for o ~ N(mu_j, Sigma_j)
+(Petersen & Pedersen, The Matrix Cookbook, 2012, Sec. 8.2):
 
   log P(s_j) = E_{o ~ N(mu_j, Sigma_j)}[log N(o; mu*, Sigma*)]
              = -1/2 (d log 2 pi + log|Sigma*| + tr(Sigma*^-1 Sigma_j)
@@ -24,7 +26,8 @@ from aifjax.types import Array, CategoricalObs, GaussianObs
 
 
 def gaussian_log_preference(obs: GaussianObs, pref_mean: Array, pref_cov: Array) -> Array:
-    """SPEC Eq. 7: expected Gaussian log preference of every state, (S,).
+    """Expected Gaussian log preference E_{o ~ N(mu_j, Sigma_j)}[log N(o; mu*, Sigma*)] of every
+    state j, (S,) (the module docstring's closed form).
 
     Args:
       obs: Gaussian observation model (S states, O dims).

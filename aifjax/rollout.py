@@ -1,11 +1,14 @@
 """Greedy rollouts: a first action (or an action prefix) followed by a greedy continuation.
 
-``greedy_rollout`` is a ``lax.scan`` of length H over any one-step ``ScoreFn`` (the paper-faithful
-PV + lambda EV of ``aifjax.efe.model_score_fn``, or the published reference scoring with crossed
-weights, per-decision renormalisation and the lagged greedy choice, SPEC 6.2 steps 3-4);
-``greedy_efe`` runs it from every first action. ``RolloutConfig.cycle`` stops scoring once the
-carry repeats bit for bit and finishes the discounted sums from the cached steps.
-Discounting: the t-th step (t = 0 first) is weighted gamma^t. Shapes: A actions, H horizon.
+Instead of enumerating all A^H policies (``aifjax.efe``), each first action is followed by one
+branch of the policy tree: every later step takes the action that a rule picks from that step's
+one-step scores (by default the least: a greedy, depth-one search; cf. the recursive tree search
+of sophisticated inference, Friston et al., 2021, Neural Computation 33(3)). ``greedy_rollout``
+is a ``lax.scan`` of length H over any one-step ``ScoreFn`` (e.g. ``aifjax.efe.model_score_fn``:
+G = -(PV + lambda EV)) and any ``ChoiceFn``; ``greedy_efe`` runs it from every first action.
+``RolloutConfig.cycle`` stops scoring once the carry repeats bit for bit and finishes the
+discounted sums from the cached steps. Discounting: the t-th step (t = 0 first) is weighted
+gamma^t. Shapes: A actions, H horizon.
 """
 
 from __future__ import annotations
@@ -35,6 +38,22 @@ class OneStep(NamedTuple):
 ScoreFn = Callable[[PyTree, PyTree, PyTree], OneStep]
 """score_fn(params, belief, aux) -> OneStep. Must be a pure function of its arguments."""
 
+ChoiceFn = Callable[[Array, Array], tuple[Array, Array]]
+"""choose(scores (A,), memory () int32) -> (action () int32, memory () int32).
+
+The greedy continuation's rule: at every step after the first action (or prefix) the rollout
+applies ``action``; ``memory`` is carried to the next step (it starts as the first action). It
+must be a pure function of its arguments; the memory is part of the carry that
+``RolloutConfig.cycle`` compares."""
+
+
+def argmin_choice(scores: Array, memory: Array) -> tuple[Array, Array]:
+    """The default ``ChoiceFn``: the action of least one-step score (ties to the lowest index),
+    which is also what is remembered."""
+    del memory
+    choice = jnp.argmin(scores).astype(jnp.int32)
+    return choice, choice
+
 
 class Rollout(NamedTuple):
     """A greedy rollout from one first action (or, from ``greedy_efe``, with a leading (A,))."""
@@ -51,9 +70,6 @@ class RolloutConfig:
 
     horizon: H, number of scored steps (the first action's step included).
     gamma: discount; step t is weighted gamma^t.
-    lagged: False (paper-faithful): a_t = argmin_a g_t(a) of the scores at the current belief, for
-      t >= 1. True (published reference, SPEC 6.2 step 4): a_{t+1} = argmin_a g_t(a), the greedy
-      choice made from the previous step's scores. Ties go to the lowest action index.
     unroll: ``lax.scan`` unroll factor (performance only).
     cycle: 0 (off) or a lag Q >= 1: once the carry (belief, aux, greedy choice) equals, bit for
       bit, the carry Q steps earlier (a cycle whose period divides Q: 1, 2, 4 or 8 for Q = 8),
@@ -62,7 +78,7 @@ class RolloutConfig:
       agree with the plain scan to rounding, ~1e-15 relative, as they are added in another
       order, and the actions exactly). A rollout that never repeats is scored to H. Beliefs
       driven by fixed transition matrices typically settle into such a cycle long before a long
-      horizon (the paper model: period 4 after ~160 of 500 steps).
+      horizon.
     cycle_from: with ``cycle``, the first check comes after this many steps (at least
       C = max(cycle, unroll)), later ones every C steps; steps before the first check run as
       the plain scan, which is cheaper per step.
@@ -70,7 +86,6 @@ class RolloutConfig:
 
     horizon: int = 500
     gamma: float = 0.99
-    lagged: bool = False
     unroll: int = 1
     cycle: int = 0
     cycle_from: int = 0
@@ -107,14 +122,16 @@ def greedy_rollout(
     aux: PyTree,
     first_action: Array,
     discounts: Array | None = None,
+    choose: ChoiceFn = argmin_choice,
 ) -> Rollout:
     """Score ``first_action`` followed by a greedy continuation, as a ``lax.scan`` of length H.
 
-    At each step t: s = score_fn(params, b_t, aux_t); the applied action a_t is ``first_action``
-    at t = 0 and the greedy choice after (see ``RolloutConfig.lagged``); G += gamma^t s.g[a_t];
-    components accumulate the same way; b_{t+1} = s.next_belief[a_t], aux_{t+1} = s.next_aux[a_t].
-    ``first_action`` may also be a prefix (K,) of actions, applied at steps 0..K-1 (K <= H).
-    ``discounts`` (H,) replaces gamma^t where the discount is a traced model leaf.
+    At each step t: s = score_fn(params, b_t, aux_t) and (c_t, m_t) = choose(s.g, m_{t-1}) with
+    m_{-1} the first action; the applied action a_t is ``first_action`` at t = 0 and c_t after;
+    G += gamma^t s.g[a_t]; components accumulate the same way; b_{t+1} = s.next_belief[a_t],
+    aux_{t+1} = s.next_aux[a_t]. ``first_action`` may also be a prefix (K,) of actions, applied
+    at steps 0..K-1 (K <= H). ``discounts`` (H,) replaces gamma^t where the discount is a traced
+    model leaf. ``choose``: the continuation's rule (``ChoiceFn``; default ``argmin_choice``).
     """
     prefix = jnp.asarray(first_action, dtype=jnp.int32).reshape(-1)
     k = prefix.shape[0]
@@ -126,7 +143,7 @@ def greedy_rollout(
     probe = jax.eval_shape(score_fn, params, belief, aux)
     dtype = probe.g.dtype
     if discounts is None:
-        # gamma ** t in float64 numpy, as the published implementation computes it.
+        # gamma ** t in float64 numpy, then cast: the same discounts at every precision.
         discounts = jnp.asarray(float(config.gamma) ** np.arange(config.horizon), dtype=dtype)
     elif jnp.shape(discounts) != (config.horizon,):
         raise ValueError(
@@ -147,15 +164,15 @@ def greedy_rollout(
         return jnp.concatenate(flat, axis=1)  # (A, N)
 
     def step(carry: tuple, t: Array) -> tuple[tuple, Array, Array]:
-        # one scored step: (b_t, aux_t, greedy choice) -> the next carry, a_t, packed values
-        b, x, prev_choice = carry
+        # one scored step: (b_t, aux_t, choice memory) -> the next carry, a_t, packed values
+        b, x, memory = carry
         s = score_fn(params, b, x)
-        choice = jnp.argmin(s.g).astype(jnp.int32)
-        greedy = prev_choice if config.lagged else choice
+        greedy, memory = choose(s.g, memory)
         a = jnp.where(t < k, prefix[jnp.minimum(t, k - 1)], greedy)
         onehot = jnp.arange(s.g.shape[0], dtype=jnp.int32) == a
         value = _take(pack(s.g, s.components), onehot)
-        return (_take(s.next_belief, onehot), _take(s.next_aux, onehot), choice), a, value
+        memory = jnp.asarray(memory, jnp.int32)
+        return (_take(s.next_belief, onehot), _take(s.next_aux, onehot), memory), a, value
 
     def body(carry, xs):
         c, acc = carry
@@ -255,12 +272,13 @@ def greedy_efe(
     aux: PyTree,
     num_actions: int,
     discounts: Array | None = None,
+    choose: ChoiceFn = argmin_choice,
 ) -> Rollout:
     """``greedy_rollout`` for every first action 0..A-1; every leaf gains a leading (A,) axis."""
     firsts = jnp.arange(num_actions, dtype=jnp.int32)
 
     def one(a: Array) -> Rollout:
-        return greedy_rollout(score_fn, config, params, belief, aux, a, discounts)
+        return greedy_rollout(score_fn, config, params, belief, aux, a, discounts, choose)
 
     run = jax.vmap(one, in_axes=0)
     return run(firsts)

@@ -70,13 +70,13 @@ class Model(NamedTuple):
 
     obs: ObsModel  # every leaf with a leading (F,) axis
     transitions: Array  # (F, A, S, S) row-stochastic, row = from state
-    log_preference: Array  # (F, S) log P(s) per state (SPEC Eq. 7 or E_A[log C])
+    log_preference: Array  # (F, S) log P(s) per state (E_{o|s}[log p~(o)], aifjax.preference)
     initial: Array  # (F, S) initial belief
     epistemic: MITable  # every leaf with a leading (F,) axis
 
 
 class EFEComponents(NamedTuple):
-    """Expected-free-energy terms; G = -(PV + lam * EV) in the paper-faithful scoring (SPEC 6.3)."""
+    """Expected-free-energy terms; G = -(PV + lam * EV) in ``aifjax.efe``'s one-step scoring."""
 
     pv: Array  # pragmatic value (expected log preference), higher is better
     ev: Array  # epistemic value (expected information gain), higher is better

@@ -14,9 +14,10 @@ The traffic model is the core's factorised model with one factor per direction d
       G(pi)  = -sum_tau gamma^tau (PV_tau + lambda EV_tau)
 
   with w~_d = w_d / (w_NS + w_EW): the observed counts at the first step, the expected counts
-  b_tau,d . MEANS[:, 0] after (equal shares if both are 0): the core's ``load_score_fn``. The
-  greedy continuation applies, at each step, the action of least one-step -(PV + lambda EV) of
-  the step before (lagged, ties to NS). With ``rescale`` PV and EV are divided at every step by
+  b_tau,d . MEANS[:, 0] after (equal shares if both are 0): ``aif_scoring.load_score_fn``. The
+  greedy continuation applies, at each step, the action of least one-step -(PV + lambda EV) at
+  the current belief (ties to NS), or with ``lagged`` that of the step before
+  (``aif_scoring.lagged_choice``). With ``rescale`` PV and EV are divided at every step by
   |PV_NS + PV_EW| and |EV_NS + EV_EW| across the two actions, as the published code does.
 - Decide the first action of the least-G policy (ties to NS); next log prior = log(r T^decision).
 
@@ -26,12 +27,13 @@ prior, ``rescale``, ``guards``; ``lagged`` is the continuation's choice), ``load
 holds this tick's observed shares along the rollout, ``gamma`` replaces the model's discount and
 ``switch_cost`` c moves the direction given green by a switch with (1 - c) T_green + c T_red in
 that predicted step. With the paper's differences (own weights, information gain, exact filtering,
-no switch cost) the scoring is the core's: ``load_score_fn`` with expected loads,
-``model_score_fn`` with the observed shares held (unless rescaled); otherwise it is
-``aif_reference``'s one-step score with these settings and the raw Eq. 7 preference.
+no switch cost) the scoring is the core's one-step EFE: ``aif_scoring.load_score_fn`` with
+expected loads, the core's ``model_score_fn`` with the observed shares held (unless rescaled);
+otherwise it is ``aif_reference``'s one-step score with these settings and the raw Eq. 7
+preference.
 
 The continuation's default is greedy at the current belief (``lagged=False``). With the
-published lag (``lagged=True``, the default until 2026-12-16) the junction gridlocks: the action at
+published lag (``lagged=True``) the junction gridlocks: the action at
 step 1 is the step-0 argmin for both first actions, which sets the two rollouts out of phase in the
 model's period-4 cycle; the model maps 0 and 3 vehicles to the same state, so after the first step
 the expected-count shares no longer say which direction is waiting, the continuation outweighs the
@@ -52,7 +54,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from aifjax.efe import load_score_fn, load_shares, model_score_fn, one_step_efe
+from aifjax.efe import model_score_fn
 from aifjax.filtering import log_infer_states, log_predict_model
 from aifjax.rollout import OneStep, greedy_rollout
 from aifjax.types import EFEComponents
@@ -63,6 +65,7 @@ from traffic_control.aif_reference import (
     one_step,
     posterior,
 )
+from traffic_control.aif_scoring import continuation, load_score_fn, load_shares, one_step_terms
 from traffic_control.controller import Controller
 from traffic_control.model import (
     PaperSettings,
@@ -88,9 +91,9 @@ class PaperState(NamedTuple):
 
 
 def _core_scoring(settings: PaperSettings) -> str | None:
-    """Which core ScoreFn scores the rollout with the paper's differences: ``load_score_fn``
-    (loads carried as expected counts) or ``model_score_fn`` (the observed shares held); None:
-    the settings' own (``settings_score_fn``)."""
+    """Which ScoreFn on the core's one-step EFE scores the rollout with the paper's differences:
+    ``load_score_fn`` (loads carried as expected counts) or ``model_score_fn`` (the observed
+    shares held); None: the settings' own (``settings_score_fn``)."""
     paper = (
         settings.weights == "own"
         and settings.ev == "info_gain"
@@ -157,7 +160,8 @@ def make_aif(
         raise ValueError(f"aif: {err}") from None
     if not isinstance(cycle, bool):
         raise ValueError(f"aif: cycle must be a bool, got {cycle!r}")
-    config = controller_rollout(horizon, cycle, cfg.lagged)
+    config = controller_rollout(horizon, cycle)
+    choose = continuation(cfg.lagged)
     core = _core_scoring(cfg)
     prefixes = jnp.asarray(
         np.array(np.meshgrid(*[[0, 1]] * depth, indexing="ij")).reshape(depth, -1).T, jnp.int32
@@ -203,7 +207,7 @@ def make_aif(
             aux = (log_clip(q0), loads, jax.nn.one_hot(state.last_action, 2, dtype=post.dtype))
 
         def policy(prefix: Array):
-            out = greedy_rollout(score, config, score_params, post, aux, prefix, discounts)
+            out = greedy_rollout(score, config, score_params, post, aux, prefix, discounts, choose)
             return out.components
 
         comps = jax.vmap(policy)(prefixes)
@@ -214,7 +218,7 @@ def make_aif(
         g_a, pv_a, ev_a = g[best], pv[best], ev[best]
         action = jnp.where(g_a[0] <= g_a[1], ACTION_NS_GREEN, ACTION_EW_GREEN).astype(jnp.int32)
         if core is not None:
-            first, predicted = one_step_efe(
+            first, predicted = one_step_terms(
                 model, post, load_shares(loads), params.lam, "dot", rescale
             )
             pv0, ev0 = first.pv, first.ev

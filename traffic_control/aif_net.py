@@ -38,7 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from aifjax.efe import load_shares, one_step_efe
+from aifjax.efe import one_step_efe
 from aifjax.filtering import log_infer_states
 from aifjax.learning import dirichlet_mean, learn_transitions
 from aifjax.model import make_model
@@ -53,6 +53,7 @@ from traffic_control.aif_net_config import (
     settings_from_dict,
 )
 from traffic_control.aif_net_fit import transition_condition
+from traffic_control.aif_scoring import load_shares
 from traffic_control.controller import Controller
 from traffic_control.network import LaneObs, PhasePlan
 
@@ -177,7 +178,7 @@ def make_aif_net(
         settings = load_settings(settings or DEFAULT_CONFIG)
     names = tuple(settings.fit.features)
     ms, on = settings.model, settings.online
-    config = RolloutConfig(horizon=ms.horizon, gamma=ms.gamma, lagged=False)
+    config = RolloutConfig(horizon=ms.horizon, gamma=ms.gamma)
     score = (score_fn_gathered if gathered else score_fn)(ms.lam, ms.weights)
     label = settings.fit.label
     count_dim = names.index(label) if label in names else None

@@ -34,12 +34,12 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from aifjax.efe import load_shares
 from aifjax.epistemic import gaussian_mi_table
 from aifjax.filtering import log_update
 from aifjax.observation import gaussian_obs, mvn_log_pdf
 from aifjax.rollout import OneStep, Rollout, greedy_efe
 from aifjax.types import EFEComponents
+from traffic_control.aif_scoring import continuation, load_shares
 from traffic_control.controller import Controller
 from traffic_control.model import (
     PUBLISHED,
@@ -199,14 +199,15 @@ def rollout(
     settings: Differences = PUBLISHED,
 ) -> Rollout:
     """SPEC 6.2 step 4 for both first actions, on the core's greedy rollout: the applied action
-    after the first is the argmin of the previous step's scores (``lagged``), ties to NS.
-    ``prior`` is the first comparison belief q_0."""
+    after the first is the argmin of the previous step's scores (``lagged``,
+    ``aif_scoring.lagged_choice``), ties to NS. ``prior`` is the first comparison belief q_0."""
     kernel = info_gain_kernel(model, settings)
     params = (reference_preference(model), transitions(model), model.means[:, 0], model.lam, kernel)
-    cfg = controller_rollout(horizon, cycle, settings.lagged)
+    cfg = controller_rollout(horizon, cycle)
     discounts = model.gamma ** jnp.arange(horizon)  # gamma is a model leaf, not structure
     aux = (log_clip(prior), weights)
-    return greedy_efe(score_fn_for(settings), cfg, params, posterior, aux, 2, discounts)
+    choose = continuation(settings.lagged)
+    return greedy_efe(score_fn_for(settings), cfg, params, posterior, aux, 2, discounts, choose)
 
 
 def posterior(model: TrafficModel, prior: Array, obs: Observation) -> Array:

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import aifjax as ax
-from aifjax.efe import contract, enumerated_efe, load_score_fn, load_shares
+from aifjax.efe import contract, enumerated_efe
 from tests.aifjax.randmodels import (
     np_categorical_mi,
     np_gauss_kl,
@@ -69,24 +69,6 @@ def np_greedy(raw, b, w, first, horizon, gamma, lam, lagged):
     return total, comps, np.array(actions)
 
 
-def np_load_greedy(raw, b, loads, state_load, first, horizon, gamma, lam, rescale):
-    """The lagged greedy rollout with PV weighted by load shares carried along it."""
-    comps, actions, a, prev = np.zeros(2), [], first, first
-    for t in range(horizon):
-        share = loads / loads.sum() if loads.sum() > 0 else np.full(len(loads), 1 / len(loads))
-        pv, ev, _, q = np_one_step(raw, b, share, lam)
-        if rescale:
-            pv, ev = pv / abs(pv.sum()), ev / abs(ev.sum())
-        g = -(pv + lam * ev)
-        if t > 0:
-            a = prev
-        actions.append(a)
-        comps += gamma**t * np.array([pv[a], ev[a]])
-        b, prev = q[a], int(np.argmin(g))
-        loads = b @ state_load
-    return comps, np.array(actions)
-
-
 CASES = [  # kind, F, S, A, K
     ("gaussian", 1, 1, 1, 1),
     ("gaussian", 2, 5, 3, 2),
@@ -124,6 +106,11 @@ def test_exhaustive_efe__matches_brute_force(case, dtype):
     np.testing.assert_allclose(np.stack(got, axis=1), want, rtol=tol, atol=tol)
 
 
+def _previous_choice(scores, memory):
+    # a ChoiceFn with memory: apply the previous step's argmin
+    return memory, jnp.argmin(scores).astype(jnp.int32)
+
+
 @pytest.mark.parametrize("lagged", [False, True])
 @pytest.mark.parametrize("kind", ["gaussian", "categorical"])
 def test_greedy_efe__matches_numpy_loop(kind, lagged):
@@ -131,8 +118,10 @@ def test_greedy_efe__matches_numpy_loop(kind, lagged):
     rng = np.random.default_rng(2)
     b = rand_stochastic(rng, (2, 5))
     w = np.array([0.3, 0.7])
-    cfg = ax.RolloutConfig(horizon=25, gamma=0.95, lagged=lagged)
-    fn = jax.jit(lambda m, b, w: ax.greedy_efe(ax.model_score_fn(0.5), cfg, (m, w), b, None, 3))
+    cfg = ax.RolloutConfig(horizon=25, gamma=0.95)
+    rule = _previous_choice if lagged else ax.argmin_choice
+    score = ax.model_score_fn(0.5)
+    fn = jax.jit(lambda m, b, w: ax.greedy_efe(score, cfg, (m, w), b, None, 3, choose=rule))
     got = fn(model, jnp.asarray(b), jnp.asarray(w))
     assert got.g.shape == (3,) and got.actions.shape == (3, 25)
     for first in range(3):
@@ -142,66 +131,6 @@ def test_greedy_efe__matches_numpy_loop(kind, lagged):
         np.testing.assert_allclose(got.components.pv[first], comps[0], rtol=1e-10)
         np.testing.assert_allclose(got.components.ev[first], comps[1], rtol=1e-10)
         np.testing.assert_allclose(got.components.g[first], total, rtol=1e-10)
-
-
-@pytest.mark.parametrize("kind", ["gaussian", "categorical"])
-def test_one_step_efe__rescale_divides_by_the_sum_over_actions(kind):
-    model, raw = _model(kind, 2, 5, 3, np.float64, seed=12)
-    b = rand_stochastic(np.random.default_rng(13), (2, 5))
-    w = np.array([0.2, 0.9])
-    got, q = jax.jit(lambda m, b: ax.one_step_efe(m, b, jnp.asarray(w), 0.5, rescale=True))(
-        model, jnp.asarray(b)
-    )
-    pv, ev, _, want_q = np_one_step(raw, b, w, 0.5)
-    pv, ev = pv / abs(pv.sum()), ev / abs(ev.sum())
-    np.testing.assert_allclose(q, want_q, atol=1e-12)
-    np.testing.assert_allclose(got.pv, pv, rtol=1e-10)
-    np.testing.assert_allclose(got.ev, ev, rtol=1e-10)
-    np.testing.assert_allclose(got.g, -(pv + 0.5 * ev), rtol=1e-10)
-
-
-def test_load_shares__shares_of_the_total_and_equal_at_zero_load():
-    np.testing.assert_allclose(load_shares(jnp.array([1.0, 3.0])), [0.25, 0.75])
-    np.testing.assert_allclose(load_shares(jnp.zeros(3)), [1 / 3] * 3)
-    np.testing.assert_allclose(jax.jit(load_shares)(jnp.array([0.0, 2.0])), [0.0, 1.0])
-
-
-@pytest.mark.parametrize("rescale", [False, True])
-def test_load_score_fn__rollout_matches_numpy_loop(rescale):
-    model, raw = _model("gaussian", 2, 5, 3, np.float64, seed=14)
-    rng = np.random.default_rng(15)
-    b = rand_stochastic(rng, (2, 5))
-    loads, state_load = np.array([4.0, 9.0]), np.linspace(0.0, 20.0, 5)
-    cfg = ax.RolloutConfig(horizon=20, gamma=0.95, lagged=True)
-    score = load_score_fn(0.5, rescale=rescale)
-    got = jax.jit(lambda m, b, x: ax.greedy_efe(score, cfg, (m, jnp.asarray(state_load)), b, x, 3))(
-        model, jnp.asarray(b), jnp.asarray(loads)
-    )
-    for first in range(3):
-        comps, actions = np_load_greedy(raw, b, loads, state_load, first, 20, 0.95, 0.5, rescale)
-        np.testing.assert_array_equal(got.actions[first], actions)
-        np.testing.assert_allclose(got.components.pv[first], comps[0], rtol=1e-10)
-        np.testing.assert_allclose(got.components.ev[first], comps[1], rtol=1e-10)
-
-
-def test_load_score_fn__jit_equals_eager_and_vmap_equals_loop():
-    model, _ = _model("gaussian", 2, 5, 2, np.float64, seed=16)
-    rng = np.random.default_rng(17)
-    beliefs = jnp.asarray(rand_stochastic(rng, (4, 2, 5)))
-    loads = jnp.asarray(rng.uniform(0, 10, (4, 2)))
-    params = (model, jnp.linspace(0.0, 8.0, 5))
-    score = load_score_fn(jnp.asarray(0.5), rescale=True)  # lam may be a traced model leaf
-    cfg = ax.RolloutConfig(horizon=12, lagged=True)
-
-    def one(b, x):
-        return ax.greedy_efe(score, cfg, params, b, x, 2)
-
-    batched = jax.jit(jax.vmap(one))(beliefs, loads)
-    for i in range(4):
-        eager = one(beliefs[i], loads[i])
-        np.testing.assert_array_equal(batched.actions[i], eager.actions)
-        np.testing.assert_allclose(batched.g[i], eager.g, rtol=1e-12)
-        np.testing.assert_allclose(jax.jit(one)(beliefs[i], loads[i]).g, eager.g, rtol=1e-12)
 
 
 def test_greedy_efe__horizon_one_equals_depth_one():

@@ -1,4 +1,4 @@
-"""Greedy rollouts over any ScoreFn: the greedy rules, prefixes, and the cycle check."""
+"""Greedy rollouts over any ScoreFn and ChoiceFn: the choice rules, prefixes, the cycle check."""
 
 import jax
 import jax.numpy as jnp
@@ -6,7 +6,15 @@ import numpy as np
 import pytest
 
 import aifjax as ax
-from aifjax.rollout import _bits, greedy_rollout
+from aifjax.rollout import _bits, argmin_choice, greedy_rollout
+
+
+def _previous_choice(scores, memory):
+    # A custom ChoiceFn with memory: apply the previous step's argmin, remember this step's.
+    return memory, jnp.argmin(scores).astype(jnp.int32)
+
+
+RULES = {"argmin": argmin_choice, "previous": _previous_choice}
 
 
 def _scalar_score(params, pos, aux):
@@ -22,10 +30,13 @@ def _scalar_score(params, pos, aux):
     )
 
 
-@pytest.mark.parametrize("lagged", [False, True])
-def test_greedy_rollout__threads_custom_aux_and_belief(lagged):
-    cfg = ax.RolloutConfig(horizon=12, gamma=0.9, lagged=lagged)
-    got = jax.jit(lambda p, b, x: ax.greedy_efe(_scalar_score, cfg, p, b, x, 2))(3.0, 0.0, 0.0)
+@pytest.mark.parametrize("rule", list(RULES))
+def test_greedy_rollout__threads_custom_aux_and_belief(rule):
+    cfg = ax.RolloutConfig(horizon=12, gamma=0.9)
+    lagged = rule == "previous"
+    got = jax.jit(
+        lambda p, b, x: ax.greedy_efe(_scalar_score, cfg, p, b, x, 2, choose=RULES[rule])
+    )(3.0, 0.0, 0.0)
     for first in range(2):
         pos, aux, g, d, acts, prev = 0.0, 0.0, 0.0, 0.0, [], first
         for t in range(12):
@@ -43,12 +54,15 @@ def test_greedy_rollout__threads_custom_aux_and_belief(lagged):
         np.testing.assert_allclose(got.components["d"][first], d, rtol=1e-12)
 
 
-def test_greedy_rollout__lagged_and_current_rules_differ():
+def test_greedy_rollout__choice_rules_differ_and_argmin_is_the_default():
+    cfg = ax.RolloutConfig(horizon=12)
     runs = [
-        greedy_rollout(_scalar_score, ax.RolloutConfig(horizon=12, lagged=lag), 3.0, 0.0, 0.0, 0)
-        for lag in (False, True)
+        greedy_rollout(_scalar_score, cfg, 3.0, 0.0, 0.0, 0, choose=rule) for rule in RULES.values()
     ]
     assert not np.array_equal(runs[0].actions, runs[1].actions)
+    default = greedy_rollout(_scalar_score, cfg, 3.0, 0.0, 0.0, 0)
+    np.testing.assert_array_equal(default.actions, runs[0].actions)
+    np.testing.assert_array_equal(default.g, runs[0].g)
 
 
 def _ring_score(params, pos, aux):
@@ -80,15 +94,16 @@ def _ring_period(cells, first, lagged, horizon):
     return next(p for p in range(1, horizon) if seen[-1 - p] == last)
 
 
-@pytest.mark.parametrize("lagged", [False, True])
+@pytest.mark.parametrize("rule", list(RULES))
 @pytest.mark.parametrize("cells", [1, 2, 3, 5, 7])
-def test_greedy_rollout__cycle_equals_plain_scan_and_stops_early(cells, lagged):
-    plain = ax.RolloutConfig(horizon=60, gamma=0.97, lagged=lagged)
-    cycled = ax.RolloutConfig(horizon=60, gamma=0.97, lagged=lagged, cycle=8, cycle_from=16)
-    run = jax.jit(greedy_rollout, static_argnums=(0, 1))
+def test_greedy_rollout__cycle_equals_plain_scan_and_stops_early(cells, rule):
+    plain = ax.RolloutConfig(horizon=60, gamma=0.97)
+    cycled = ax.RolloutConfig(horizon=60, gamma=0.97, cycle=8, cycle_from=16)
+    lagged = rule == "previous"
+    run = jax.jit(greedy_rollout, static_argnums=(0, 1, 7))
     for first in range(2):
-        want = run(_ring_score, plain, float(cells), 0.0, 0.0, first)
-        got = run(_ring_score, cycled, float(cells), 0.0, 0.0, first)
+        want = run(_ring_score, plain, float(cells), 0.0, 0.0, first, None, RULES[rule])
+        got = run(_ring_score, cycled, float(cells), 0.0, 0.0, first, None, RULES[rule])
         np.testing.assert_array_equal(got.actions, want.actions)
         np.testing.assert_allclose(got.g, want.g, rtol=1e-12, atol=1e-12)
         for key in ("pos", "aux"):
@@ -124,8 +139,8 @@ def test_greedy_rollout__cycle_with_short_horizons(horizon):
 @pytest.mark.parametrize("cycle", [0, 8])
 def test_greedy_rollout__prefix_is_applied_then_greedy(cycle):
     prefix = jnp.asarray([1, 1, 0], jnp.int32)
-    cfg = ax.RolloutConfig(horizon=12, gamma=0.9, lagged=True, cycle=cycle)
-    got = greedy_rollout(_scalar_score, cfg, 3.0, 0.0, 0.0, prefix)
+    cfg = ax.RolloutConfig(horizon=12, gamma=0.9, cycle=cycle)
+    got = greedy_rollout(_scalar_score, cfg, 3.0, 0.0, 0.0, prefix, choose=_previous_choice)
     pos, aux, g, acts, prev = 0.0, 0.0, 0.0, [], 1
     for t in range(12):
         target = 3.0 + 0.5 * aux

@@ -13,7 +13,7 @@ from scipy.stats import multivariate_normal
 import aifjax as ax
 from closedloop.traces import read_traces, stack_runs
 from traffic_control import aif_reference as R
-from traffic_control.controller import get_controller
+from traffic_control.aif_scoring import lagged_choice
 from traffic_control.model import transitions
 from traffic_control.model_file import load_model
 from traffic_control.replay import replay
@@ -93,7 +93,7 @@ def _numpy_decide(m, obs, prior, horizon):
 
 def test_step__matches_numpy_transcription(spec):
     horizon = 30
-    controller = get_controller("aif_reference", horizon=horizon)
+    controller = R.make_aif_reference(horizon=horizon)
     step = jax.jit(controller.step)
     state = controller.init(spec.model)
     prior = np.asarray(spec.model.initial_belief)
@@ -114,7 +114,7 @@ def test_step__matches_numpy_transcription(spec):
 
 
 def test_step__jit_equals_no_jit_and_vmap_equals_loop(spec):
-    controller = get_controller("aif_reference", horizon=5)
+    controller = R.make_aif_reference(horizon=5)
     rng = np.random.default_rng(1)
     obs = Observation(
         jnp.asarray(rng.integers(0, 30, (3, 2))),
@@ -147,11 +147,12 @@ def test_rollout__stops_scoring_at_its_cycle_and_matches_the_plain_scan(spec):
     weights = jnp.asarray(rng.integers(0, 30, (16, 2)).astype(np.float64))
     got = jax.jit(jax.vmap(lambda b, q, w: R.rollout(model, b, q, w, 500)))(post, prior, weights)
     params = (R.reference_preference(model), transitions(model), model.means[:, 0], model.lam, None)
-    plain = ax.RolloutConfig(horizon=500, lagged=True)
+    plain = ax.RolloutConfig(horizon=500)
     discounts = model.gamma ** jnp.arange(500)
 
     def full(b, q, w):
-        return ax.greedy_efe(R.score_fn, plain, params, b, (R.log_clip(q), w), 2, discounts)
+        aux = (R.log_clip(q), w)
+        return ax.greedy_efe(R.score_fn, plain, params, b, aux, 2, discounts, lagged_choice)
 
     want = jax.jit(jax.vmap(full))(post, prior, weights)
     every = jax.jit(jax.vmap(lambda b, q, w: R.rollout(model, b, q, w, 500, cycle=False)))
@@ -168,7 +169,7 @@ def test_rollout__stops_scoring_at_its_cycle_and_matches_the_plain_scan(spec):
 def _replay_file(path, spec, horizon):
     runs = read_traces(path)
     batch = stack_runs(runs)
-    controller = get_controller("aif_reference", horizon=horizon)
+    controller = R.make_aif_reference(horizon=horizon)
     obs = Observation(
         jnp.asarray(batch["count"]), jnp.asarray(batch["co2"]), jnp.asarray(batch["bus"])
     )
@@ -204,7 +205,7 @@ def test_replay__short_horizon_changes_decisions(reference_dir, spec, tmp_path):
 
 
 def test_step__refuses_float32(spec):
-    controller = get_controller("aif_reference", horizon=3)
+    controller = R.make_aif_reference(horizon=3)
     model32 = jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), spec.model)
     obs = Observation(jnp.asarray([3, 4]), jnp.asarray([1000.0, 2000.0]), jnp.asarray([0, 0]))
     with pytest.raises(ValueError, match="float64"):
