@@ -1,22 +1,16 @@
 """The paper's traffic-signal instance of the aifjax core (SPEC sections 3, 5, 6).
 
-Public API (controllers are resolved lazily by name through `get_controller`):
+Public API (controllers are built by name through `traffic_control.registry.make`):
 
 - `types`: Measurement, Observation, action constants, LightPolicy.
-- `controller`: Controller, get_controller, register_controller, CONTROLLERS.
+- `controller`: Controller, EmptyTrace; `registry`: make, register, Registration, names.
 - `model`: TrafficModel, ModelSpec, model_from_dict (validated from a parsed model file).
 - `sensor`: SensorConfig, observe, tick_key (SPEC 3).
 - `rule_based`, `aif_reference`, `aif`: the controllers of SPEC 5, 6.2, 6.3; `replay`: a scan of
   recorded observations through any controller; `fit`: the likelihood from labelled ticks.
 """
 
-from traffic_control.controller import (
-    CONTROLLERS,
-    Controller,
-    EmptyTrace,
-    get_controller,
-    register_controller,
-)
+from traffic_control.controller import Controller, EmptyTrace
 from traffic_control.model import ModelSpec, TrafficModel, model_from_dict
 from traffic_control.replay import replay
 from traffic_control.sensor import SensorConfig, observe, tick_key
@@ -34,7 +28,6 @@ from traffic_control.types import (
 __all__ = [
     "ACTION_EW_GREEN",
     "ACTION_NS_GREEN",
-    "CONTROLLERS",
     "EW",
     "NS",
     "NUM_ACTIONS",
@@ -46,10 +39,8 @@ __all__ = [
     "Observation",
     "SensorConfig",
     "TrafficModel",
-    "get_controller",
     "model_from_dict",
     "observe",
-    "register_controller",
     "replay",
     "tick_key",
 ]

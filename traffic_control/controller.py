@@ -1,4 +1,5 @@
-"""One small interface for every traffic-signal controller, and a registry of them by name.
+"""One small interface for every traffic-signal controller (found by name through
+`traffic_control.registry`).
 
 A controller is a bundle of two pure functions over explicit state (STYLE "Functions"):
 
@@ -18,14 +19,13 @@ rule-based behaviour of SPEC 5), or to leave the network's own programs running 
 fixed-time baseline). ``initial_action`` is the light the driver shows at t = 0 (EW green
 for every published controller, SPEC 5 and 6.2).
 
-Constructors are resolved lazily from "module:function" strings so that importing this module does
-not import every controller (and so that `dqn`, written elsewhere, plugs in by name).
+Controllers are built by name with `traffic_control.registry.make(name, **options)`, which holds
+what is particular to each (its constructor, params source, light policy, initial green).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import importlib
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -65,58 +65,3 @@ class Controller:
             )
         if not callable(self.init) or not callable(self.step):
             raise TypeError(f"Controller {self.name!r}: init and step must be callables")
-
-
-# name -> "module:function"; the function takes keyword options and returns a Controller.
-_BUILTIN: dict[str, str] = {
-    "rule_based": "traffic_control.rule_based:make_rule_based",
-    "rule_based_fixed": "traffic_control.rule_based:make_rule_based_fixed",
-    "aif_reference": "traffic_control.aif_reference:make_aif_reference",
-    "aif": "traffic_control.aif:make_aif",
-    "dqn": "traffic_control.dqn:make_dqn",
-}
-
-CONTROLLERS: dict[str, str | Callable[..., Controller]] = dict(_BUILTIN)
-
-
-def register_controller(name: str, constructor: Callable[..., Controller]) -> None:
-    """Adds (or replaces) a constructor under ``name``."""
-    if not isinstance(name, str) or not name:
-        raise ValueError(f"controller name must be a non-empty string, got {name!r}")
-    CONTROLLERS[name] = constructor
-
-
-def _resolve(name: str) -> Callable[..., Controller]:
-    if name not in CONTROLLERS:
-        known = ", ".join(sorted(CONTROLLERS))
-        raise KeyError(f"unknown controller {name!r}; known controllers: {known}")
-    entry = CONTROLLERS[name]
-    if callable(entry):
-        return entry
-    module_name, _, attr = entry.partition(":")
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as err:
-        if err.name == module_name:
-            raise KeyError(
-                f"controller {name!r} is registered as {entry!r} but {module_name} does not exist "
-                "in this checkout"
-            ) from err
-        raise
-    try:
-        return getattr(module, attr)
-    except AttributeError as err:
-        raise KeyError(f"controller {name!r}: {module_name} has no constructor {attr!r}") from err
-
-
-def get_controller(name: str, **options: Any) -> Controller:
-    """Builds the controller registered under ``name`` with its keyword ``options``.
-
-    Unknown names raise KeyError listing the known ones; unknown options raise TypeError from the
-    constructor.
-    """
-    controller = _resolve(name)(**options)
-    if not isinstance(controller, Controller):
-        kind = type(controller).__name__
-        raise TypeError(f"constructor for {name!r} returned {kind}, not Controller")
-    return controller

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from scipy.special import logsumexp
 from scipy.stats import multivariate_normal
 
-from traffic_control.controller import get_controller
+from traffic_control.aif import make_aif
 from traffic_control.model import core_model
 from traffic_control.model_file import load_model
 from traffic_control.types import Observation
@@ -126,8 +126,7 @@ def test_step__matches_numpy_brute_force(model, depth, rescale, estimator):
     horizon = 8
     nm = _np_model(model)
     div = nm[4] if estimator == "kl" else nm[5]
-    controller = get_controller(
-        "aif", horizon=horizon, depth=depth, rescale=rescale, mi_estimator=estimator,
+    controller = make_aif(horizon=horizon, depth=depth, rescale=rescale, mi_estimator=estimator,
         lagged=True,  # the numpy oracle's continuation
     )  # fmt: skip
     step = jax.jit(controller.step)
@@ -150,8 +149,8 @@ def test_step__matches_numpy_brute_force(model, depth, rescale, estimator):
         np.testing.assert_allclose(trace.G, -(trace.pv + trace.lam * trace.ev), rtol=1e-12)
 
 
-_SHALLOW = get_controller("aif", horizon=6, depth=1)
-_DEEP = get_controller("aif", horizon=6, depth=3)
+_SHALLOW = make_aif(horizon=6, depth=1)
+_DEEP = make_aif(horizon=6, depth=3)
 _SHALLOW_STEP = jax.jit(_SHALLOW.step)
 _DEEP_STEP = jax.jit(_DEEP.step)
 
@@ -195,7 +194,7 @@ def test_information_gain__bounds_bracket_monte_carlo(model):
 def test_step__vmap_equals_loop(model):
     # (jit equals no-jit: for aif_reference, and for the core pieces aif is built from; eager
     # aif is slow, op by op)
-    controller = get_controller("aif", horizon=4, depth=2)
+    controller = make_aif(horizon=4, depth=2)
     rng = np.random.default_rng(5)
     obs = Observation(
         jnp.asarray(rng.integers(0, 30, (3, 2))),
@@ -214,7 +213,7 @@ def test_step__vmap_equals_loop(model):
 
 
 def test_step__zero_load_uses_equal_shares(model):
-    controller = get_controller("aif", horizon=4)
+    controller = make_aif(horizon=4)
     obs = Observation(jnp.asarray([0, 0]), jnp.asarray([0.0, 0.0]), jnp.asarray([0, 0]))
     _, action, trace = controller.step(KEY, model, controller.init(model), obs)
     assert np.isfinite(np.asarray(trace.G)).all() and int(action) in (0, 1)
@@ -222,14 +221,14 @@ def test_step__zero_load_uses_equal_shares(model):
 
 def test_make_aif__bad_option_is_named():
     with pytest.raises(ValueError, match="mi_estimator"):
-        get_controller("aif", mi_estimator="guess")
+        make_aif(mi_estimator="guess")
     with pytest.raises(ValueError, match="depth"):
-        get_controller("aif", horizon=3, depth=5)
+        make_aif(horizon=3, depth=5)
 
 
 def test_step__runs_in_float32_close_to_float64(model):
     """The paper mode has no 1e-300 guards: it runs in float32 and agrees with float64."""
-    controller = get_controller("aif", horizon=20)
+    controller = make_aif(horizon=20)
     model32 = jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), model)
     obs = Observation(jnp.asarray([12, 7]), jnp.asarray([30000.0, 15000.0]), jnp.asarray([1, 0]))
     s32, a32, t32 = jax.jit(controller.step)(KEY, model32, controller.init(model32), obs)
@@ -242,8 +241,8 @@ def test_step__runs_in_float32_close_to_float64(model):
 def test_step__every_step_option_gives_the_same_decisions(model):
     # cycle=False scores all H steps of every rollout: the same decisions, G to rounding
     cycled, every = (
-        get_controller("aif", horizon=300),
-        get_controller("aif", horizon=300, cycle=False),
+        make_aif(horizon=300),
+        make_aif(horizon=300, cycle=False),
     )
     rng = np.random.default_rng(8)
     for _ in range(3):
@@ -257,4 +256,4 @@ def test_step__every_step_option_gives_the_same_decisions(model):
         assert int(a0) == int(a1)
         np.testing.assert_allclose(t0.G, t1.G, rtol=1e-12)
     with pytest.raises(ValueError, match="cycle"):
-        get_controller("aif", cycle=1)
+        make_aif(cycle=1)

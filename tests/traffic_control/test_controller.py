@@ -1,16 +1,12 @@
-"""The controller interface and registry."""
+"""The controller interface, and controllers built by name through the registry."""
 
 import dataclasses
 
 import pytest
 
-from traffic_control.controller import (
-    CONTROLLERS,
-    Controller,
-    EmptyTrace,
-    get_controller,
-    register_controller,
-)
+from traffic_control import registry
+from traffic_control.controller import Controller, EmptyTrace
+from traffic_control.registry import Registration
 
 
 @pytest.mark.parametrize(
@@ -22,21 +18,21 @@ from traffic_control.controller import (
         ("aif", "every_tick"),
     ],
 )
-def test_get_controller__builtins_declare_light_policy(name, policy):
-    controller = get_controller(name)
+def test_make__builtins_declare_light_policy(name, policy):
+    controller, _ = registry.make(name)
     assert controller.name == name
-    assert controller.light_policy == policy
+    assert controller.light_policy == policy == registry.registration(name).light_policy
     assert controller.initial_action == 1  # EW green at t = 0 (SPEC 5, 6.2)
 
 
-def test_get_controller__unknown_name_lists_known():
+def test_make__unknown_name_lists_known():
     with pytest.raises(KeyError, match=r"unknown controller 'nope'.*rule_based"):
-        get_controller("nope")
+        registry.make("nope")
 
 
-def test_get_controller__unknown_option_raises():
+def test_make__unknown_option_raises():
     with pytest.raises(ValueError, match=r"aif_reference: .*horizon_typo"):
-        get_controller("aif_reference", horizon_typo=3)
+        registry.make("aif_reference", horizon_typo=3)
 
 
 def test_controller__rejects_bad_light_policy():
@@ -44,18 +40,25 @@ def test_controller__rejects_bad_light_policy():
         Controller("x", "sometimes", lambda p: p, lambda p, s, o, k: (s, 0, EmptyTrace()))
 
 
-def test_register_controller__custom_constructor():
-    def make():
-        return Controller("mine", "every_tick", lambda p: p, lambda p, s, o, k: (s, 0, None))
+def make_mine():
+    return Controller("mine", "every_tick", lambda p: p, lambda p, s, o, k: (s, 0, None))
 
-    register_controller("mine_test", make)
+
+def default_params():
+    return None
+
+
+def test_register__custom_constructor():
+    registry.register(Registration("mine_test", f"{__name__}:make_mine", light_policy="on_switch"))
     try:
-        assert get_controller("mine_test").name == "mine"
+        controller, params = registry.make("mine_test")
+        assert (controller.name, controller.light_policy) == ("mine_test", "on_switch")
+        assert params is None
     finally:
-        del CONTROLLERS["mine_test"]
+        registry._REGISTRY.pop("mine_test")
 
 
 def test_controller__is_frozen():
-    controller = get_controller("rule_based")
+    controller, _ = registry.make("rule_based")
     with pytest.raises(dataclasses.FrozenInstanceError):
         controller.name = "other"

@@ -5,9 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from traffic_control.controller import get_controller
 from traffic_control.replay import replay
-from traffic_control.rule_based import RuleBasedParams
+from traffic_control.rule_based import RuleBasedParams, make_rule_based
 from traffic_control.types import Observation
 
 
@@ -17,7 +16,7 @@ def _obs(counts, buses):
 
 
 def test_replay__equals_loop_of_steps_and_skips_invalid_ticks():
-    controller = get_controller("rule_based")
+    controller = make_rule_based()
     params = RuleBasedParams()
     rng = np.random.default_rng(0)
     counts, buses = rng.integers(0, 20, (12, 2)), rng.integers(0, 3, (12, 2))
@@ -36,7 +35,7 @@ def test_replay__equals_loop_of_steps_and_skips_invalid_ticks():
 
 
 def test_replay__bad_shape_names_field():
-    controller = get_controller("rule_based")
+    controller = make_rule_based()
     obs = _obs(np.zeros((5, 2), int), np.zeros((5, 2), int))._replace(co2=jnp.zeros((5, 3)))
     with pytest.raises(ValueError, match=r"observations\.co2"):
         replay(jax.random.key(0), controller, RuleBasedParams(), obs, jnp.ones(5, bool))

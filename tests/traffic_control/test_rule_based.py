@@ -7,8 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from traffic_control.controller import get_controller
-from traffic_control.rule_based import RuleBasedParams
+from traffic_control.rule_based import RuleBasedParams, make_rule_based, make_rule_based_fixed
 from traffic_control.types import Observation
 
 KEY = jax.random.key(0)
@@ -38,7 +37,7 @@ def _published(counts, buses):
 
 
 def _run(counts, buses):
-    controller = get_controller("rule_based")
+    controller = make_rule_based()
     params = RuleBasedParams()
     step = jax.jit(controller.step)
     state = controller.init(params)
@@ -77,7 +76,7 @@ def test_step__forced_switch_after_six_evaluations():
 
 
 def test_step__bus_bonus_and_main_bonus():
-    controller = get_controller("rule_based")
+    controller = make_rule_based()
     params = RuleBasedParams()
     state = controller.init(params)
     # S_NS = 3 + 5 = 8, S_EW = 5 + 2 = 7: NS strictly larger, switch.
@@ -93,7 +92,7 @@ def test_step__bus_bonus_and_main_bonus():
 
 
 def test_step__vmap_equals_loop():
-    controller = get_controller("rule_based_fixed")
+    controller = make_rule_based_fixed()
     params = RuleBasedParams()
     rng = np.random.default_rng(1)
     counts = rng.integers(0, 20, (8, 2))
@@ -114,7 +113,7 @@ def test_step__vmap_equals_loop():
 
 
 def test_step__bad_shape_names_field():
-    controller = get_controller("rule_based")
+    controller = make_rule_based()
     params = RuleBasedParams()
     obs = Observation(jnp.array([1, 2, 3]), jnp.zeros(2), jnp.array([0, 0]))
     with pytest.raises(ValueError, match=r"obs\.count"):
