@@ -15,12 +15,22 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import jax
 
 from closedloop import ablation, sweep
 from closedloop.interrupt import terminate_as_interrupt
-from closedloop.protocol import RESULTS_DIR, SweepConfigError, load_sweep, parse_seeds
+from closedloop.protocol import RESULTS_DIR, SweepConfig, load_sweep, parse_seeds
+from sumo_bridge.config import ConfigError
+
+
+def _flag(base: SweepConfig, flag: str, **changes: Any) -> SweepConfig:
+    """``base`` with the changes ``flag`` makes; an error names the flag."""
+    try:
+        return base.replace(**changes)
+    except ConfigError as err:
+        raise ConfigError(f"{flag}: {err.what or err}") from None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -50,9 +60,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         seeds = parse_seeds(args.seeds, "--seeds")
         base = load_sweep("quick")
         if args.workers is not None:
-            base = base.replace(workers=args.workers, min_ready=min(base.min_ready, args.workers))
+            min_ready = min(base.min_ready, max(args.workers, 0))
+            base = _flag(base, "--workers", workers=args.workers, min_ready=min_ready)
+        _flag(base, "--scenarios", scenarios=tuple(args.scenarios))  # checked here, named
         plans = ablation.plan_sweeps(variants, out, seeds, args.scenarios, base)
-    except (SweepConfigError, ValueError, KeyError) as err:
+    except (ValueError, KeyError, FileNotFoundError) as err:  # ConfigError is a ValueError
         print(f"ablation: error: {err}", file=sys.stderr)
         return 2
     total = sum(len(p.prep.keys) for p in plans)

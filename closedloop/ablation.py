@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -34,6 +33,7 @@ from closedloop.records import RunStore
 from closedloop.setup import SCENARIO_DIR
 from closedloop.stats import paired_comparison
 from sumo_bridge import load_scenario
+from sumo_bridge.config import read_toml
 from traffic_control import registry
 
 # metric column -> (label, scale of the table's unit)
@@ -187,8 +187,7 @@ def scenario_file(out: Path, noise: bool | None, source: Path | None = None) -> 
     path = out / f"scenario_{key}.toml"
     if path.is_file():
         return path
-    with (source or SCENARIO_DIR / "paper.toml").open("rb") as f:
-        table = tomllib.load(f)
+    table = read_toml(source or SCENARIO_DIR / "paper.toml", "scenario")
     if noise is not None:
         table.setdefault("disturbances", {})["noise"] = noise
     out.mkdir(parents=True, exist_ok=True)

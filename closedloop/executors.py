@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 
 import jax
 import numpy as np
@@ -17,37 +17,31 @@ import numpy as np
 from closedloop.driver import sensor_for, stream_runs
 from closedloop.protocol import SweepConfig
 from closedloop.records import Record, run_records
-from closedloop.setup import Cell, Job, controller_setup, maps_of, scenario_for
-from sumo_bridge import SumoPool
+from closedloop.setup import Cell, CellKey, Job, resolve_cell
+from sumo_bridge import Scenario, SumoPool
 
 Sink = Callable[[list[Record]], None]
 
 
-def _network(cfg: SweepConfig, job: Job) -> str:
-    if job.map:
-        return job.map
-    return cfg.network if cfg.net_file is None else "user"
-
-
-def iter_job(cfg: SweepConfig, job: Job, h: str, pool: SumoPool) -> Iterator[list[Record]]:
-    """Runs one job's seeds through ``pool`` (pool.workers rows, refilled as runs end) and yields
-    each run's records as soon as it is finished."""
+def iter_job(cfg: SweepConfig, cell: Cell, job: Job, pool: SumoPool) -> Iterator[list[Record]]:
+    """Runs one job's seeds of ``cell`` through ``pool`` (pool.workers rows, refilled as runs
+    end) and yields each run's records as soon as it is finished."""
     # The sensor's draws and the AIF decisions are defined in float64 (SPEC 3, 6.2).
     jax.config.update("jax_enable_x64", True)
-    controller, params, _ = controller_setup(cfg, job.controller, job.scenario, job.map)
     ready = min(cfg.min_ready, pool.workers) or None
     runs = stream_runs(
-        pool, controller, params, job.seeds, sensor_for(pool.scenario), min_ready=ready
+        pool, cell.controller, cell.params, job.seeds, sensor_for(pool.scenario), min_ready=ready
     )
     for out in runs:
-        yield run_records(job.scenario, job.controller, h, _network(cfg, job), [out], job.map)
+        yield run_records(job.scenario, job.controller, cell.hash, cell.network, [out], job.map)
 
 
-def run_job(cfg: SweepConfig, job: Job, h: str) -> list[Record]:
-    """One job in a fresh pool of cfg.workers workers (a Ray task); returns all its records."""
-    scenario = scenario_for(cfg, job.scenario, job.map)
-    with SumoPool(scenario, workers=cfg.workers, max_time=cfg.max_time) as pool:
-        return [rec for batch in iter_job(cfg, job, h, pool) for rec in batch]
+def run_job(cfg: SweepConfig, job: Job) -> list[Record]:
+    """One job in a fresh pool of cfg.workers workers (a Ray task: its cell resolved here, the
+    parent having validated the sweep and fitted its models); returns all its records."""
+    cell = resolve_cell(cfg, job.cell)
+    with SumoPool(cell.scenario, workers=cfg.workers, max_time=cfg.max_time) as pool:
+        return [rec for batch in iter_job(cfg, cell, job, pool) for rec in batch]
 
 
 def merged(jobs: Sequence[Job]) -> list[Job]:
@@ -62,28 +56,31 @@ def merged(jobs: Sequence[Job]) -> list[Job]:
 
 
 def execute_local(
-    cfg: SweepConfig, jobs: Sequence[Job], hashes: dict[Cell, str], sink: Sink, **pool_options
-) -> None:
+    cfg: SweepConfig, jobs: Sequence[Job], cells: Mapping[CellKey, Cell], sink: Sink,
+    **pool_options,
+) -> None:  # fmt: skip
     """Every job in one pool of cfg.workers workers (its scenario switched between jobs);
     ``pool_options``: further `SumoPool` options (e.g. per_second)."""
     pool: SumoPool | None = None
     where: tuple[str, int] | None = None
     try:
         for job in merged(jobs):
-            scenario = scenario_for(cfg, job.scenario, job.map)
+            cell = cells[job.cell]
             if pool is None:
-                pool = SumoPool(scenario, cfg.workers, max_time=cfg.max_time, **pool_options)
+                pool = SumoPool(cell.scenario, cfg.workers, max_time=cfg.max_time, **pool_options)
             elif (job.map, job.scenario) != where:
-                pool.set_scenario(scenario)
+                pool.set_scenario(cell.scenario)
             where = (job.map, job.scenario)
-            for records in iter_job(cfg, job, hashes[job.cell], pool):
+            for records in iter_job(cfg, cell, job, pool):
                 sink(records)
     finally:
         if pool is not None:
             pool.close()
 
 
-def execute_ray(cfg: SweepConfig, jobs: Sequence[Job], hashes: dict[Cell, str], sink: Sink) -> None:
+def execute_ray(
+    cfg: SweepConfig, jobs: Sequence[Job], cells: Mapping[CellKey, Cell], sink: Sink
+) -> None:
     """Each job a Ray task running the same driver in a pool of one SUMO worker; Ray spreads the
     tasks over the cluster's CPUs. Uses the cluster the caller connected to (`ray.init(address)`),
     else starts a local one with one CPU per simulation that can step at once."""
@@ -95,7 +92,7 @@ def execute_ray(cfg: SweepConfig, jobs: Sequence[Job], hashes: dict[Cell, str], 
     try:
         task_cfg = cfg.replace(workers=1, min_ready=0)
         remote = ray.remote(num_cpus=1, max_retries=0)(run_job)
-        pending = [remote.remote(task_cfg, job, hashes[job.cell]) for job in jobs]
+        pending = [remote.remote(task_cfg, job) for job in jobs]
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
             for ref in ready:
@@ -113,8 +110,11 @@ def parallelism(cfg: SweepConfig) -> int:
     return max(1, min(cfg.workers, os.cpu_count() or 1))
 
 
-def bare_sumo_estimate(cfg: SweepConfig, runs: int, per_worker: int = 2) -> float:
-    """Bare SUMO seconds for ``runs`` runs (one core each): a sample per scenario, timed, scaled.
+def bare_sumo_estimate(
+    cfg: SweepConfig, scenarios: Iterable[Scenario], runs: int, per_worker: int = 2
+) -> float:
+    """Bare SUMO seconds for ``runs`` runs (one core each): a sample per scenario (one per map and
+    disturbance set), timed, scaled.
 
     Same method as benchmarks.bridge_overhead: the static program, no measurement, the same
     outputs, in P = parallelism(cfg) spawned workers, ``per_worker`` seeds each; the per-run time
@@ -124,8 +124,8 @@ def bare_sumo_estimate(cfg: SweepConfig, runs: int, per_worker: int = 2) -> floa
 
     p = parallelism(cfg)
     per_run = []
-    for map_name, number in ((m, n) for m in maps_of(cfg) for n in cfg.scenarios):
-        with SumoPool(scenario_for(cfg, number, map_name), workers=p) as pool:
+    for scenario in scenarios:
+        with SumoPool(scenario, workers=p) as pool:
             seeds = list(cfg.seeds[: p * per_worker])
             bare_runs(pool, seeds[:p])  # warm start: files cached, every worker up
             t0 = time.perf_counter()

@@ -1,12 +1,13 @@
 """The network AIF's model, fitted to a map from recorded ticks, cached by content.
 
-`fitted_model(name, scenario)` returns the model file of the map: ``.cache/aif_net/<key>.npz``,
-the key a hash of everything it depends on (the map's scenario content and its network and route
-files' bytes, the behaviour controller, seeds, detection distance, SUMO version, and every aif_net
-setting). When it is missing, the ticks are recorded first (SUMO through the project's pool and
-driver, the behaviour controller deciding, RESCO's clean detectors; cached under their own key,
-so a change of a [model] setting refits from the same ticks without running SUMO) and the model is
-fitted (`traffic_control.aif_net_fit`); one line is printed.
+`fitted_model(name, scenario)` returns the model file of the map, ``.cache/aif_net/<key>.npz``
+(`model_path` says where it is without fitting), the key a hash of everything it depends on (the
+map's scenario content and its network and route files' bytes, the behaviour controller, seeds,
+detection distance, SUMO version, and every aif_net setting). When it is missing, the ticks are
+recorded first (SUMO through the project's pool and driver, the behaviour controller deciding,
+RESCO's clean detectors; cached under their own key, so a change of a [model] setting refits from
+the same ticks without running SUMO) and the model is fitted (`traffic_control.aif_net_fit`); one
+line is printed.
 """
 
 from __future__ import annotations
@@ -115,6 +116,39 @@ def fit_arrays(plans, ticks: list[dict], settings: AifNetSettings) -> dict[str, 
     return out
 
 
+def _keys(
+    scenario, settings: AifNetSettings, detection_m: float
+) -> tuple[dict[str, Any], str, dict[str, Any], str]:
+    """(data facts, data key, settings dict, model key): what the file names are made of."""
+    facts = data_facts(scenario, settings, detection_m)
+    data_key = _digest(facts)
+    sdict = _settings_dict(settings)
+    return facts, data_key, sdict, _digest(data_key, sdict, FIT_VERSION)
+
+
+def _settings(settings: AifNetSettings | str | Path | None) -> AifNetSettings:
+    if isinstance(settings, AifNetSettings):
+        return settings
+    return load_settings(settings or DEFAULT_CONFIG)
+
+
+def model_path(
+    name: str,
+    scenario,
+    *,
+    settings: AifNetSettings | str | Path | None = None,
+    cache_dir: str | Path | None = None,
+    detection_m: float | None = None,
+) -> Path:
+    """Where the fitted model file of ``name`` on ``scenario``'s map is (or will be, once
+    `fitted_model` fits it): no SUMO, only the files' bytes hashed. ``detection_m``: the
+    controller's (default: its registration's)."""
+    if detection_m is None:
+        detection_m = registry.registration(name).detection_m
+    key = _keys(scenario, _settings(settings), detection_m)[3]
+    return Path(cache_dir or CACHE_DIR) / f"{key}.npz"
+
+
 def fitted_model(
     name: str,
     scenario,
@@ -122,16 +156,13 @@ def fitted_model(
     settings: AifNetSettings | str | Path | None = None,
     cache_dir: str | Path | None = None,
 ) -> Path:
-    """The fitted model file of ``name`` on ``scenario``'s map, fitted first if not cached."""
-    if not isinstance(settings, AifNetSettings):
-        settings = load_settings(settings or DEFAULT_CONFIG)
+    """The fitted model file of ``name`` on ``scenario``'s map, fitted first if not cached (runs
+    SUMO when its ticks are not cached either)."""
+    settings = _settings(settings)
     cache = Path(cache_dir or CACHE_DIR)
     cache.mkdir(parents=True, exist_ok=True)
     detection_m = registry.registration(name).detection_m
-    facts = data_facts(scenario, settings, detection_m)
-    data_key = _digest(facts)
-    sdict = _settings_dict(settings)
-    key = _digest(data_key, sdict, FIT_VERSION)
+    facts, data_key, sdict, key = _keys(scenario, settings, detection_m)
     path = cache / f"{key}.npz"
     if path.is_file():
         return path

@@ -22,7 +22,17 @@ from closedloop.executors import EXECUTORS, bare_sumo_estimate, parallelism
 from closedloop.files import atomic_write
 from closedloop.protocol import RESULTS_DIR, SweepConfig
 from closedloop.records import Record, RunStore, run_key
-from closedloop.setup import Cell, cells, maps_of, plan, skipped, validate
+from closedloop.setup import (
+    Cell,
+    CellKey,
+    cells,
+    fit_missing,
+    maps_of,
+    plan,
+    resolve,
+    skipped,
+    validate,
+)
 from sumo_bridge.resources import cache_dir
 
 COMPILE_CACHE = cache_dir("jax")
@@ -30,13 +40,18 @@ COMPILE_CACHE = cache_dir("jax")
 
 @dataclass(frozen=True)
 class Prepared:
-    """A validated sweep: its run keys, the jobs still to run and where results go."""
+    """A validated sweep: its cells resolved, its run keys, the jobs still to run and where
+    results go."""
 
     cfg: SweepConfig
     out: Path
-    hashes: dict[Cell, str]
+    cells: dict[CellKey, Cell]
     keys: tuple[str, ...]
     jobs: tuple[Any, ...]
+
+    @property
+    def hashes(self) -> dict[CellKey, str]:
+        return {k: c.hash for k, c in self.cells.items()}
 
     @property
     def todo(self) -> int:
@@ -56,21 +71,24 @@ def use_compilation_cache(path: Path = COMPILE_CACHE) -> None:
 
 
 def prepare(cfg: SweepConfig, out: str | Path | None = None) -> Prepared:
-    """Validates everything (configuration errors raise here, before any simulation) and plans
-    the runs not yet on disk in ``out`` (default results/<protocol name>/)."""
-    hashes = validate(cfg)
+    """Validates everything (configuration errors raise here, before any simulation), fits the
+    aif_net models the cache lacks (SUMO), resolves every cell once and plans the runs not yet on
+    disk in ``out`` (default results/<protocol name>/)."""
+    specs = validate(cfg)
     for name, maps in skipped(cfg).items():
         only = ", ".join(cfg.only_maps[name])
         print(
             f"sweep: {name} runs only on {only} (only_maps); not on {', '.join(maps)}",
             file=sys.stderr,
         )
+    fit_missing(specs.values())
+    resolved = resolve(specs)
     out = Path(out) if out else RESULTS_DIR / cfg.name
     keys = tuple(
-        run_key(n, c, s, hashes[(m, n, c)], m) for m, n, c in cells(cfg) for s in cfg.seeds
+        run_key(n, c, s, resolved[(m, n, c)].hash, m) for m, n, c in cells(cfg) for s in cfg.seeds
     )
-    jobs = tuple(plan(cfg, hashes, RunStore(out).done_keys()))
-    return Prepared(cfg, out, hashes, keys, jobs)
+    jobs = tuple(plan(cfg, resolved, RunStore(out).done_keys()))
+    return Prepared(cfg, out, resolved, keys, jobs)
 
 
 def run(
@@ -93,7 +111,7 @@ def run(
                 bar.update(1)
             bar.set_postfix(failed=failed)
 
-        EXECUTORS[executor](cfg, prep.jobs, prep.hashes, sink)
+        EXECUTORS[executor](cfg, prep.jobs, prep.cells, sink)
     wall = time.perf_counter() - t0
     runs = store.load_runs(prep.keys)
     ok = [
@@ -114,7 +132,8 @@ def run(
         "machine": f"{platform.machine()} {os.cpu_count()} cpus {platform.python_version()}",
     }
     if prep.todo and timing:
-        stats["bare_sumo_s"] = bare_sumo_estimate(cfg, prep.todo)
+        scenarios = {(c.spec.map, c.spec.number): c.scenario for c in prep.cells.values()}
+        stats["bare_sumo_s"] = bare_sumo_estimate(cfg, scenarios.values(), prep.todo)
         # bare SUMO spread over the cores it can use (workers beyond the cores only help the
         # parent overlap its decisions with stepping)
         stats["ratio"] = wall / (stats["bare_sumo_s"] / stats["parallel"])

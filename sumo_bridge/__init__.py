@@ -4,6 +4,7 @@ The benchmark floors (bare SUMO, the relay and echo floors) are in sumo_bridge.f
 
 Public API:
     load_scenario(name_or_path, disturbances=None) -> Scenario   ("paper", "resco/cologne8", ...)
+    ConfigError: a malformed config, "file: field: what" (ScenarioError: its old name)
     user_network(net_file, route_files, signals_file=None) -> Scenario (a network scenario)
     signal_plans(scenario) -> (L,) LightPlan of a network scenario's controlled lights
     build_scenario(scenario, cache_dir=None) -> SumoFiles
@@ -19,6 +20,7 @@ Public API:
     action_phases(scenario, actions, set_mask=None) -> (B,) SUMO phase codes (-1 = leave)
 """
 
+from sumo_bridge.config import ConfigError
 from sumo_bridge.feeder import RowFeeder, RunResult, run_batch
 from sumo_bridge.generate import SumoFiles, build_scenario, sumo_version
 from sumo_bridge.netscenario import signal_plans, user_network
@@ -38,6 +40,7 @@ from sumo_bridge.types import (
 __all__ = [
     "LEAVE_LIGHT",
     "BridgeError",
+    "ConfigError",
     "Disturbances",
     "LightPlan",
     "NetTickBatch",

@@ -19,6 +19,7 @@ REPO = Path(__file__).resolve().parents[2]
 FAST = ["--no-timing", "--scenarios", "1", "--workers", "2"]
 METRICS = ["scenario", "controller", "seed", "cum_idle", "cum_co2", "bus_pct", "switches"]
 KEY = ["scenario", "controller", "seed"]
+SWEEPS = REPO / "traffic_control" / "configs" / "sweeps"
 
 
 def _cli(args, tmp_path, own_tmp=True, **kwargs):
@@ -62,6 +63,28 @@ def test_sweep__bad_configuration_is_a_clear_error_before_any_run(argv, message,
     assert code == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_sweep__a_malformed_net_is_named_and_exits_2(tmp_path):
+    net, routes = tmp_path / "bad.net.xml", tmp_path / "r.rou.xml"
+    net.write_text('<net>\n<edge id="a"\n')
+    routes.write_text("<routes>\n</routes>\n")
+    junction, network = [], ["--config", str(SWEEPS / "resco_quick.toml")]
+    for protocol in (junction, network):
+        argv = [*protocol, "--net", str(net), "--routes", str(routes), "--out", str(tmp_path / "o")]
+        code, _, err = _run_cli(argv, tmp_path)
+        assert code == 2, err
+        assert f"network.net_file: {net} is not well-formed XML" in err
+        assert "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_sweep__a_bad_flag_is_named_alone(tmp_path):
+    argv = ["--scenarios", "9", "--workers", "2", "--seeds", "1-2", "--out", str(tmp_path / "o")]
+    code, _, err = _run_cli(argv, tmp_path)
+    assert code == 2, err
+    assert "sweep: error: --scenarios: Expected `int` <= 4\n" in err
+    assert "--workers" not in err and "--seeds" not in err and "Traceback" not in err
 
 
 def test_sweep__a_missing_checkpoint_is_named(tmp_path, capsys):

@@ -2,13 +2,13 @@
 input gives before any run (no SUMO here)."""
 
 import re
-import tomllib
 from pathlib import Path
 
 import msgspec
 import pytest
 
 from sumo_bridge import ScenarioError, load_scenario, signal_plans, user_network
+from sumo_bridge.config import read_toml
 from sumo_bridge.scenario import SCENARIO_DIR, Disturbances, load_disturbances, parse_scenario
 from tests.conftest import RESCO_MAPS
 
@@ -149,8 +149,7 @@ def test_user_network__missing_files_are_named(resco_dir, tmp_path):
 
 
 def test_parse_scenario__a_network_scenario_takes_no_junction_tables():
-    with open(SCENARIO_DIR / "resco" / "cologne1.toml", "rb") as f:
-        table = tomllib.load(f)
+    table = read_toml(SCENARIO_DIR / "resco" / "cologne1.toml")
     table["directions"] = {"NS": ["a"], "EW": ["b"]}
     with pytest.raises(ScenarioError, match=r"directions: a network scenario's \[signals\]"):
         parse_scenario(table, "cologne1.toml")

@@ -1,10 +1,9 @@
 """Scenario configs: loading, disturbance sets, validation errors that name the field."""
 
-import tomllib
-
 import msgspec
 import pytest
 
+from sumo_bridge.config import read_toml
 from sumo_bridge.scenario import (
     SCENARIO_DIR,
     GeneratedNetwork,
@@ -17,8 +16,7 @@ from sumo_bridge.scenario import (
 
 
 def _paper_table() -> dict:
-    with open(SCENARIO_DIR / "paper.toml", "rb") as f:
-        return tomllib.load(f)
+    return read_toml(SCENARIO_DIR / "paper.toml")
 
 
 def test_load_scenario__paper_holds_spec_facts():
@@ -116,3 +114,16 @@ def test_parse_scenario__missing_user_file_is_named(tmp_path):
 def test_load_scenario__unknown_name_lists_known():
     with pytest.raises(ScenarioError, match="paper"):
         load_scenario("no_such_scenario")
+
+
+def test_parse_scenario__a_users_net_is_checked_when_loaded(tmp_path):
+    table = read_toml(SCENARIO_DIR / "reference.toml")
+    net, routes = tmp_path / "bad.net.xml", tmp_path / "r.rou.xml"
+    net.write_text("<net>\n<edge")
+    routes.write_text("<routes/>\n")
+    table["network"] = {"kind": "files", "net_file": str(net), "route_files": [str(routes)]}
+    with pytest.raises(ScenarioError, match=r"^mine: network\.net_file: .*not well-formed XML"):
+        parse_scenario(table, "mine")
+    net.write_text('<net><edge id="x"/></net>\n')
+    with pytest.raises(ScenarioError, match=r"^mine: .*directions\.NS: edges .* not in the net"):
+        parse_scenario(table, "mine")

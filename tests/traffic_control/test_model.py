@@ -11,7 +11,7 @@ from scipy.stats import multivariate_normal
 
 import aifjax as ax
 from aifjax.epistemic import gaussian_mi_table
-from sumo_bridge.config import ConfigError
+from sumo_bridge.config import ConfigError, read_toml
 from traffic_control.model import (
     core_model,
     log_preference,
@@ -23,8 +23,7 @@ from traffic_control.model_file import PAPER_MODEL, dumps_toml, load_model
 
 @pytest.fixture(scope="module")
 def raw():
-    with PAPER_MODEL.open("rb") as f:
-        return tomllib.load(f)
+    return read_toml(PAPER_MODEL)
 
 
 def test_paper_toml__equals_frozen_params_exactly(reference_dir):
