@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import tomllib
 from itertools import combinations
 from pathlib import Path
 from typing import Any
@@ -14,6 +13,7 @@ from closedloop.figures import CAPTIONS, write_figures
 from closedloop.files import atomic_write
 from closedloop.metrics import METRIC_NAMES
 from closedloop.stats import paired_comparison
+from sumo_bridge.config import read_toml
 from sumo_bridge.resources import config_dir
 
 PUBLISHED = config_dir("published_results.toml")
@@ -50,8 +50,7 @@ def summarise(runs: pd.DataFrame) -> pd.DataFrame:
 
 
 def published_table() -> pd.DataFrame:
-    with PUBLISHED.open("rb") as f:
-        rows = tomllib.load(f)["row"]
+    rows = read_toml(PUBLISHED, "published table")["row"]
     flat = []
     for r in rows:
         d = {"scenario": r["scenario"], "controller": r["controller"]}
