@@ -22,10 +22,12 @@ import os
 import re
 from pathlib import Path
 
+from sumo_bridge.config import ConfigError
+
 APP_PACKAGE = "traffic_control"
 
 
-class ResourceError(ValueError):
+class ResourceError(ConfigError):
     """A named package or file cannot be found; the message says what was looked for where."""
 
 
