@@ -282,9 +282,6 @@ class _Head(msgspec.Struct, frozen=True):
     network: GeneratedNetwork | NetworkFiles
 
 
-_fail = fail  # netscenario's name for it
-
-
 def _resolve_path(path: str) -> str:
     return str(resolve(path))
 
