@@ -33,12 +33,12 @@ otherwise it is ``aif_reference``'s one-step score with these settings and the r
 preference.
 
 The continuation's default is greedy at the current belief (``lagged=False``). With the
-published lag (``lagged=True``) the junction gridlocks: the action at
-step 1 is the step-0 argmin for both first actions, which sets the two rollouts out of phase in the
-model's period-4 cycle; the model maps 0 and 3 vehicles to the same state, so after the first step
-the expected-count shares no longer say which direction is waiting, the continuation outweighs the
-first step, and the same observation gives the same decision every tick (README, "The
-controllers"). Holding the observed shares (``loads="observed"``) also removes it.
+published lag (``lagged=True``) the junction gridlocks: the action at step 1 is the step-0 argmin
+for both first actions, which sets the two rollouts out of phase in the model's period-4 cycle;
+the model maps 0 and 3 vehicles to the same state, so after the first step the expected-count
+shares no longer say which direction is waiting, the continuation outweighs the first step, and
+the same observation gives the same decision every tick (docs/controllers.md, "Why `aif`'s
+continuation is not lagged"). Holding the observed shares (``loads="observed"``) also removes it.
 
 The information gain uses the Kolchinsky-Tracey pairwise-distance estimator of ``aifjax.epistemic``
 (its pairwise kernel is constant for the model, computed once per step call outside the scans).

@@ -5,8 +5,8 @@ regimes. Here: each tick's sample is (count, CO2 in the bridge's mg/s, bus count
 by the bin of a count (by default the sample's own count; pass ``label_count`` to bin by, e.g., the
 true count) with bins [edge_j, edge_{j+1}); the observation is scaled into the model's units
 (CO2 * co2_scale) and `aifjax.fitting.fit_gaussians` fits one Gaussian per state. The result goes
-back into a model dict (same layout as configs/models/paper.toml) that ``benchmarks.common``
-writes as TOML.
+back into a model dict (same layout as configs/models/paper.toml), which
+``traffic_control.model_file.write_model`` writes as TOML.
 """
 
 from __future__ import annotations
