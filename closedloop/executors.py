@@ -39,6 +39,7 @@ def iter_job(cfg: SweepConfig, cell: Cell, job: Job, pool: SumoPool) -> Iterator
 def run_job(cfg: SweepConfig, job: Job) -> list[Record]:
     """One job in a fresh pool of cfg.workers workers (a Ray task: its cell resolved here, the
     parent having validated the sweep and fitted its models); returns all its records."""
+    jax.config.update("jax_enable_x64", True)  # before the controller is built (SPEC 6.2)
     cell = resolve_cell(cfg, job.cell)
     with SumoPool(cell.scenario, workers=cfg.workers, max_time=cfg.max_time) as pool:
         return [rec for batch in iter_job(cfg, cell, job, pool) for rec in batch]
