@@ -4,7 +4,7 @@
         [--repeats 3] [--json PATH] [--floor] [--bare-workers B]
 
 `--scenario resco/ingolstadt21` (any network scenario): the bridge runs the full RESCO
-measurement (sumo_bridge.netmeasure) with the lights on the net's own programs, to the map's end.
+measurement (sumo_bridge.measure) with the lights on the net's own programs, to the map's end.
 
 The method is perf.bridge's: bare SUMO with the bridge's outputs, the bridge (`run_batch`, the
 light left to SUMO's program, the same traffic), bare SUMO with no outputs, alternated; the

@@ -8,8 +8,9 @@ decided actions go back to the pool. Rows whose runs have ended, or that are sti
 (streaming, `min_ready`), keep their state; a row whose run ends starts the next seed at once.
 
 What differs between the paper's junction and a network (what is measured, how one simulation is
-decided, what goes back to SUMO, what a run's metrics are) is the scenario's wiring:
-`closedloop.junction.JunctionWiring` or `closedloop.network.NetworkWiring`.
+decided, what goes back to SUMO, what a run's metrics are) is the scenario's `Wiring`:
+`closedloop.junction.JunctionWiring` or `closedloop.network.NetworkWiring`; the pool's batch is the
+same type for both (sumo_bridge.TickBatch, the junction one light).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import jax
 import jax.numpy as jnp
@@ -25,7 +26,7 @@ import numpy as np
 
 from closedloop.junction import JunctionWiring
 from closedloop.ticklog import TickLog
-from sumo_bridge import RowFeeder, RunFailure, RunSummary, Scenario, SumoPool
+from sumo_bridge import RowFeeder, RunFailure, RunSummary, Scenario, SumoPool, TickBatch
 from traffic_control.controller import Controller
 from traffic_control.sensor import SensorConfig
 
@@ -52,7 +53,53 @@ def sensor_for(scenario: Scenario) -> SensorConfig:
     return SensorConfig(occlusion=bool(scenario.disturbances.occlusion))
 
 
-def wiring_for(pool: SumoPool, controller: Controller, params: Any, sensor: SensorConfig):
+@runtime_checkable
+class Wiring(Protocol):
+    """What the driver needs of a scenario's wiring. Shapes: G decided rows, W batch rows, L the
+    lights a simulation decides at once (1: the junction)."""
+
+    key: tuple  # what the compiled decision depends on (it caches one per key)
+    start: dict[str, Any]  # the light options of `SumoPool.start` / `launch`
+    initial_logged: np.ndarray  # () or (L,): the action logged before a run's first decision
+    lights: int  # light-decisions per simulation and tick
+
+    def init(self, params: Any) -> Any:
+        """One simulation's controller state (the driver vmaps it over the W rows)."""
+        ...
+
+    def one(self, params: Any, state: Any, meas: Any, root: Any, tick: Any) -> tuple:
+        """One simulation's decision, traced under jit and vmap: (state, action, trace,
+        observed count) from its `measure` row, root key and 1-based tick."""
+        ...
+
+    def measure(self, sub: TickBatch) -> Any:
+        """The decided rows' (G,)-leading inputs of `one` (numpy leaves)."""
+        ...
+
+    def no_commands(self, rows: int) -> np.ndarray:
+        """(rows, L) codes that leave every light alone."""
+        ...
+
+    def commands(
+        self, action: np.ndarray, valid: np.ndarray, logged: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(the pool's (G, L) codes, which lights are set) for the decided actions."""
+        ...
+
+    def record(
+        self, sub: TickBatch, action: np.ndarray, trace: Any, observed: np.ndarray, set_mask: Any
+    ) -> dict[str, np.ndarray]:
+        """The decided rows' tick log entries, (G, ...) per key."""
+        ...
+
+    def output(
+        self, seed: int, summary: RunSummary | RunFailure, logged: dict[str, np.ndarray]
+    ) -> tuple[dict[str, float], dict[str, np.ndarray]]:
+        """(a finished run's metrics, its tick columns) from its logged ticks."""
+        ...
+
+
+def wiring_for(pool: SumoPool, controller: Controller, params: Any, sensor: SensorConfig) -> Wiring:
     """The paper junction's wiring, or a network's when the pool runs a network scenario."""
     if getattr(pool, "plans", None) is not None:
         from closedloop.network import NetworkWiring
@@ -65,7 +112,7 @@ _DECIDE: dict[tuple, Any] = {}  # wiring key -> its jitted decision: one per con
 _COMPILED: set[tuple] = set()  # (wiring key, batch size) already called once (compiled)
 
 
-def _decide_fn(wiring) -> Any:
+def _decide_fn(wiring: Wiring) -> Any:
     """jit(vmap(wiring.one)) over the decided rows: `decide(params, state, meas, roots, ticks,
     rows, valid)` steps the G distinct batch rows `rows` of the (W,)-leading `state` and `roots`;
     `meas` and `ticks` are those rows' (G,) inputs, `valid` (G,) marks fresh ticks (the other
@@ -121,7 +168,7 @@ def stream_runs(
     logged = np.broadcast_to(wiring.initial_logged, (w, *np.shape(wiring.initial_logged))).copy()
     log = TickLog(w)
     sizes = _decision_sizes(w, min_ready)
-    lights = getattr(wiring, "lights", 1)
+    lights = wiring.lights
     spent, made = np.zeros(w), np.zeros(w, np.int64)  # per row: decision seconds, decisions
     while True:
         ended, launched = feeder.turn_over(batch)
@@ -197,10 +244,10 @@ def run_chunk(
     params: Any,
     seeds: Sequence[int],
     sensor: SensorConfig,
-    *,
-    min_ready: int | None = None,
+    **options: Any,
 ) -> list[RunOutput]:
-    """`stream_runs` collected: one output per seed, in the order of `seeds`."""
-    runs = stream_runs(pool, controller, params, seeds, sensor, min_ready=min_ready)
+    """`stream_runs` collected (`options`: its keyword options, `min_ready`): one output per seed,
+    in the order of `seeds`."""
+    runs = stream_runs(pool, controller, params, seeds, sensor, **options)
     outs = {o.seed: o for o in runs}
     return [outs[int(s)] for s in seeds]

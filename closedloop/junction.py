@@ -1,5 +1,6 @@
-"""The driver's wiring for the paper's junction: per-direction measurements, SPEC 3's sensor, one
-decision per simulation, SUMO phase codes, the SPEC 4 metrics."""
+"""The driver's wiring for the paper's junction (a `closedloop.driver.Wiring`): its one light's
+lanes are the directions, SPEC 3's sensor, one decision per simulation, SUMO phase codes, the
+SPEC 4 metrics."""
 
 from __future__ import annotations
 
@@ -8,25 +9,29 @@ from typing import Any
 import numpy as np
 
 from closedloop.metrics import run_metrics
-from closedloop.ticklog import columns
+from closedloop.ticklog import columns, light_mask, with_trace
 from closedloop.traces import PHASE_OF_ACTION
 from sumo_bridge import RunFailure, RunSummary, SumoPool, TickBatch, action_phases
 from traffic_control.controller import Controller
 from traffic_control.sensor import SensorConfig, observe, tick_keys
 from traffic_control.types import Measurement
 
-TICK_FIELDS = ("time", "count", "heavy", "bus", "idle", "co2", "phase_shown", "weather", "pending")
-_PER_DIRECTION = ("count", "heavy", "bus", "idle", "co2", "observed")
+_DIRECTION_FIELDS = ("count", "heavy", "bus", "idle", "co2")  # the light's two lanes: (NS, EW)
+_PER_DIRECTION = (*_DIRECTION_FIELDS, "observed")
 
 
 def measurement_of(batch: TickBatch) -> Measurement:
-    """The pool's (B,)-leading numpy batch as a `Measurement` (numpy leaves: a jitted call takes
-    them as they are, no eager conversion per leaf and tick)."""
-    return Measurement(*(getattr(batch, field) for field in Measurement._fields))
+    """The pool's (B,)-leading numpy batch as a `Measurement`: its light's lanes are the
+    directions (numpy leaves: a jitted call takes them as they are, no eager conversion per leaf
+    and tick)."""
+    lanes = {f: getattr(batch, f)[:, 0] for f in _DIRECTION_FIELDS}
+    return Measurement(time=batch.time, weather=batch.weather, **lanes)
 
 
 class JunctionWiring:
     """One light with two actions; the controller decides each simulation once per tick."""
+
+    lights = 1
 
     def __init__(self, pool: SumoPool, controller: Controller, params: Any, sensor: SensorConfig):
         self.pool, self.controller, self.sensor = pool, controller, sensor
@@ -52,26 +57,24 @@ class JunctionWiring:
         return measurement_of(sub)
 
     def no_commands(self, rows: int) -> np.ndarray:
-        return np.full(rows, -1, dtype=np.int32)
+        return np.full((rows, 1), -1, dtype=np.int32)
 
     def commands(self, action: np.ndarray, valid: np.ndarray, logged: np.ndarray):
-        """(SUMO phase per row, -1 = leave; which rows' light is set)."""
-        if self.controller.light_policy == "every_tick":
-            set_mask = valid
-        else:
-            set_mask = valid & (action != logged)
+        """(SUMO phase per row, (G, 1), -1 = leave; which rows' light is set)."""
+        set_mask = light_mask(self.controller.light_policy, action, valid, logged)
         return action_phases(self.pool.scenario, action, set_mask), set_mask
 
     def record(self, sub: TickBatch, action, trace, observed, set_mask) -> dict[str, np.ndarray]:
-        record = {f: getattr(sub, f) for f in ("tick", *TICK_FIELDS)}
+        record = {"tick": sub.tick, "time": sub.time}
+        record.update({f: getattr(sub, f)[:, 0] for f in _DIRECTION_FIELDS})
+        record.update(phase_shown=sub.phase[:, 0], weather=sub.weather, pending=sub.pending)
         record.update(
             observed=observed,
             action=action,
             phase=self.table[action],  # SPEC 6.2 codes
             light_set=set_mask,
         )
-        record.update({f"trace_{k}": v for k, v in trace._asdict().items()})
-        return record
+        return with_trace(record, trace)
 
     def output(
         self, seed: int, summary: RunSummary | RunFailure, logged: dict[str, np.ndarray]

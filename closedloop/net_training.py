@@ -39,9 +39,8 @@ from closedloop.training import restore_run
 from sumo_bridge import SumoPool, load_scenario, signal_plans
 from sumo_bridge.scenario import SCENARIO_DIR
 from traffic_control import dqn, idqn, registry
-from traffic_control.lane_sensor import observe_lanes
 from traffic_control.network import LaneObs, PhasePlan, plan_arrays
-from traffic_control.sensor import SensorConfig, tick_keys
+from traffic_control.sensor import SensorConfig, observe_lanes, tick_keys
 
 MAP_DIR = SCENARIO_DIR / "resco"
 CURVE_FIELDS = (

@@ -1,5 +1,6 @@
-"""The driver's wiring for a network: per-light lane measurements, the per-lane sensor channel,
-every light of a simulation decided in one vmapped step, actions back per light, RESCO's metrics.
+"""The driver's wiring for a network (a `closedloop.driver.Wiring`): per-light lane measurements,
+the per-lane sensor channel, every light of a simulation decided in one vmapped step, actions back
+per light, RESCO's metrics.
 
 Keys: a decision's sensor and controller keys (`tick_keys(root, tick)`) are split once per light
 in light order, so light l of every controller sees the same noise for the same seed and traffic.
@@ -12,19 +13,18 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from closedloop.ticklog import columns
-from sumo_bridge import RunFailure, RunSummary, SumoPool
+from closedloop.ticklog import columns, light_mask, with_trace
+from sumo_bridge import RunFailure, RunSummary, SumoPool, TickBatch
 from traffic_control.controller import Controller
-from traffic_control.lane_sensor import observe_lanes
 from traffic_control.network import LaneObs
-from traffic_control.sensor import SensorConfig, tick_keys
+from traffic_control.sensor import SensorConfig, observe_lanes, tick_keys
 
 # RESCO's trip-level metrics (sumo_bridge.delay) as the run's metrics.
 TRIP_METRICS = ("delay_mean", "trip_time_mean", "waiting_time_mean", "throughput")
 TICK_FIELDS = ("tick", "time", "weather", "pending")
 
 
-class NetMeasure(NamedTuple):
+class LightsMeasurement(NamedTuple):
     """What the jitted decision reads of one simulation's tick (leading G rows when batched)."""
 
     obs: LaneObs  # (L, ...) per light
@@ -46,7 +46,7 @@ class NetworkWiring:
     def init(self, params: Any) -> Any:
         return jax.vmap(self.controller.init)(params)
 
-    def one(self, params, state, meas: NetMeasure, root, tick):
+    def one(self, params, state, meas: LightsMeasurement, root, tick):
         """Every light of one simulation: per-lane sensor draws, then the controller's step."""
         sensor_key, controller_key = tick_keys(root, tick)
         sensor_keys = jax.random.split(sensor_key, self.lights)
@@ -59,34 +59,19 @@ class NetworkWiring:
         new, action, trace = jax.vmap(self.controller.step)(controller_keys, params, state, obs)
         return new, action, trace, obs.count.sum(axis=-1)
 
-    def measure(self, sub) -> NetMeasure:
-        obs = LaneObs(
-            phase=sub.phase,
-            count=sub.count,
-            queue=sub.queue,
-            approach=sub.approach,
-            wait=sub.wait,
-            speed=sub.speed,
-            bus=sub.bus,
-            out_queue=sub.out_queue,
-        )
-        return NetMeasure(obs=obs, heavy=sub.heavy, weather=sub.weather)
+    def measure(self, sub: TickBatch) -> LightsMeasurement:
+        obs = LaneObs(*(getattr(sub, f) for f in LaneObs._fields))  # the batch's fields
+        return LightsMeasurement(obs=obs, heavy=sub.heavy, weather=sub.weather)
 
     def no_commands(self, rows: int) -> np.ndarray:
         return np.full((rows, self.lights), -1, dtype=np.int32)
 
     def commands(self, action: np.ndarray, valid: np.ndarray, logged: np.ndarray):
         """(the green per row and light, -1 = keep; which lights are set)."""
-        policy = self.controller.light_policy
-        if policy == "program":  # the network's own programs run
-            set_mask = np.zeros_like(action, bool)
-        elif policy == "every_tick":
-            set_mask = np.broadcast_to(valid[:, None], action.shape)
-        else:
-            set_mask = valid[:, None] & (action != logged)
+        set_mask = light_mask(self.controller.light_policy, action, valid, logged)
         return np.where(set_mask, action, -1).astype(np.int32), set_mask
 
-    def record(self, sub, action, trace, observed, set_mask) -> dict[str, np.ndarray]:
+    def record(self, sub: TickBatch, action, trace, observed, set_mask) -> dict[str, np.ndarray]:
         record = {f: getattr(sub, f) for f in TICK_FIELDS}
         record.update(
             action=action,
@@ -97,8 +82,7 @@ class NetworkWiring:
             idle=sub.idle.sum(axis=(1, 2)),
             co2=sub.co2.sum(axis=(1, 2)),
         )
-        record.update({f"trace_{k}": v for k, v in trace._asdict().items()})
-        return record
+        return with_trace(record, trace)
 
     def output(
         self, seed: int, summary: RunSummary | RunFailure, logged: dict[str, np.ndarray]

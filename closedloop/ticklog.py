@@ -1,8 +1,29 @@
-"""Each batch row's decision records, kept in per-key buffers until its run ends."""
+"""Each batch row's decision records, kept in per-key buffers until its run ends; what the
+wirings share in making them (which lights a decision sets, the trace's columns)."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
+
+
+def light_mask(policy: str, action: np.ndarray, valid: np.ndarray, logged: np.ndarray):
+    """Which lights a decision sets, shaped like `action` ((G,) or (G, L)): every fresh row's
+    ("every_tick"), none ("program": the net's own programs run), or those whose action changed
+    ("on_switch")."""
+    rows = valid.reshape(valid.shape + (1,) * (action.ndim - 1))
+    if policy == "program":
+        return np.zeros_like(action, bool)
+    if policy == "every_tick":
+        return np.broadcast_to(rows, action.shape)
+    return rows & (action != logged)
+
+
+def with_trace(record: dict[str, np.ndarray], trace: Any) -> dict[str, np.ndarray]:
+    """`record` with the controller's trace fields as `trace_<field>`."""
+    record.update({f"trace_{k}": v for k, v in trace._asdict().items()})
+    return record
 
 
 def columns(name: str, arr: np.ndarray) -> dict[str, np.ndarray]:

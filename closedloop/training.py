@@ -38,7 +38,7 @@ from closedloop.protocol import RESULTS_DIR
 from sumo_bridge import SumoPool, action_phases, load_scenario
 from traffic_control import dqn, registry
 from traffic_control.controller import Controller
-from traffic_control.sensor import SensorConfig, observe, tick_keys
+from traffic_control.sensor import SensorConfig, observe, observe_lanes, tick_keys
 from traffic_control.types import Measurement
 
 
@@ -293,7 +293,7 @@ def _run_chunk(
         )  # fmt: skip
         stored = np.asarray(out.stored)
         reward_sum += np.where(stored, np.asarray(out.reward), 0.0)
-        idle_sum += np.where(active, batch.idle.sum(axis=1), 0.0)
+        idle_sum += np.where(active, batch.idle.sum(axis=(1, 2)), 0.0)
         n_ticks += active
         if int(out.n_updates) > 0:
             loss_sum += float(out.loss) * int(out.n_updates)

@@ -4,7 +4,7 @@ Both halves run the scenario's seeds in the same W spawned worker processes. Bar
 (sumo_bridge.floors.bare_runs): each run steps to the end with the static program, no
 measurement, the same SUMO outputs as the bridge (tripinfo with the emissions device,
 statistics), each seed handed to whichever worker is free. Bridge: `run_batch` with the full
-per-tick measurement (SPEC 4; a network's RESCO measures, sumo_bridge.netmeasure) and the
+per-tick measurement (SPEC 4; a network's RESCO measures, sumo_bridge.measure) and the
 trip-level summary, and a controller that always answers -1 with the lights left to SUMO's
 programs (a network: light policy "program"), so the traffic is the same in both (checked: equal
 end times; a network's runs end at its `end`). A
@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from sumo_bridge import NetTickBatch, Scenario, SumoPool, TickBatch, run_batch, sumo_version
+from sumo_bridge import Scenario, SumoPool, TickBatch, run_batch, sumo_version
 from sumo_bridge.floors import bare_runs, echo_runs, relay_runs
 
 _LEAVE: dict[tuple[int, ...], np.ndarray] = {}
@@ -42,10 +42,10 @@ class Mismatch(RuntimeError):
     """Two halves did not run the same traffic: their timings would compare different work."""
 
 
-def leave_light(batch: TickBatch | NetTickBatch) -> np.ndarray:
-    """The controller: always -1 (SUMO's own program runs); one constant array per shape, (B,)
-    or a network's (B, L)."""
-    shape = batch.phase.shape if isinstance(batch, NetTickBatch) else batch.done.shape
+def leave_light(batch: TickBatch) -> np.ndarray:
+    """The controller: always -1 (SUMO's own program runs); one constant array per shape,
+    (B, L)."""
+    shape = batch.phase.shape
     if shape not in _LEAVE:
         _LEAVE[shape] = np.full(shape, -1, dtype=np.int32)
     return _LEAVE[shape]

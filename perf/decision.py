@@ -32,7 +32,7 @@ def cpu_per_call(fn, args, repeats: int) -> float:
 
 
 def random_batch(plans, rows: int, seed: int = 0) -> SimpleNamespace:
-    """A plausible NetTickBatch of ``rows`` fresh ticks for the plans' lights (padded shapes)."""
+    """A plausible TickBatch of ``rows`` fresh ticks for the plans' lights (padded shapes)."""
     rng = np.random.default_rng(seed)
     lights = len(plans)
     n = max(len(p.lanes) for p in plans)

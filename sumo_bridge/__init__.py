@@ -11,13 +11,13 @@ Public API:
     SumoPool(scenario, workers=2, timeout_s=60.0, *, max_ticks=None, max_time=None)
         .start(seeds, *, batch_size=None, initial_phase="scenario", initial_duration=None)
         .start(seeds, *, batch_size=None, detection_m=200.0, light_policy="every_tick")  (network)
-        .tick(phases, min_ready=None) -> TickBatch; .launch(row, seed, ...)
-        .tick(actions (B, L), min_ready=None) -> NetTickBatch; .plans  (network)
+        .tick(actions (B, L), min_ready=None) -> TickBatch; .launch(row, seed, ...)
+        .layout (the batch's L, N, K); .plans (a network's lights, None for the junction)
         .result(row) -> RunSummary | RunFailure; .ticks(row) -> {field: (T, ...)}
         .summaries() -> [RunSummary | RunFailure]; .close()
     RowFeeder(pool, seeds, *, with_ticks=False, **light): .first, .turn_over(batch), .finished
     run_batch(scenario, seeds, policy, *, workers=2, min_ready=None, ...) -> [RunResult]
-    action_phases(scenario, actions, set_mask=None) -> (B,) SUMO phase codes (-1 = leave)
+    action_phases(scenario, actions, set_mask=None) -> (B, 1) the junction's SUMO phase codes
 """
 
 from sumo_bridge.config import ConfigError
@@ -30,11 +30,9 @@ from sumo_bridge.signals import LightPlan
 from sumo_bridge.types import (
     LEAVE_LIGHT,
     BridgeError,
-    NetTickBatch,
     RunFailure,
     RunSummary,
     TickBatch,
-    TickRecord,
 )
 
 __all__ = [
@@ -43,7 +41,6 @@ __all__ = [
     "ConfigError",
     "Disturbances",
     "LightPlan",
-    "NetTickBatch",
     "RowFeeder",
     "RunFailure",
     "RunResult",
@@ -54,7 +51,6 @@ __all__ = [
     "SumoFiles",
     "SumoPool",
     "TickBatch",
-    "TickRecord",
     "action_phases",
     "build_scenario",
     "load_scenario",

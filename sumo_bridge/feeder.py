@@ -24,7 +24,7 @@ class RunResult:
 
     seed: int
     summary: RunSummary | RunFailure
-    trace: dict[str, np.ndarray]  # TickBatch fields with leading T, plus "phase_set" (T,)
+    trace: dict[str, np.ndarray]  # TickBatch fields with leading T, plus "phase_set" (T, L)
 
 
 Policy = Callable[[TickBatch], np.ndarray]
@@ -88,8 +88,9 @@ def run_batch(
 ) -> list[RunResult]:
     """Run every seed to the end in `pool.workers` rows; a row whose run ends starts the next seed.
 
-    `policy(batch) -> (W,) phase codes` (SUMO phase index, -1 = leave the light; a network:
-    (W, L) greens, -1 = keep) is called once per batch; only the valid rows' entries are used.
+    `policy(batch) -> (W, L) codes` (the junction's SUMO phase index, `action_phases`; a
+    network's greens; -1 = leave the light) is called once per batch; only the valid rows'
+    entries are used.
     `min_ready` as in `SumoPool.tick` (None: lockstep). `light`: `initial_phase` /
     `initial_duration` (a network: `detection_m` / `light_policy`) as in `start`; `faults` (test
     hook) applies to the first W seeds. Results come in the order of `seeds`.
@@ -107,8 +108,8 @@ def run_batch(
                 results[seed] = RunResult(seed, summary, ticks)
             if feeder.finished:
                 break
-            phases = np.asarray(policy(batch), dtype=np.int32)
-            batch = pool.tick(phases, min_ready=min_ready)
+            codes = np.asarray(policy(batch), dtype=np.int32)
+            batch = pool.tick(codes, min_ready=min_ready)
     finally:
         if own:
             pool.close()

@@ -1,12 +1,13 @@
 """A supervised pool of libsumo worker processes, stepped in lockstep or streamed.
 
-Each worker (sumo_bridge.slots) hosts one simulation at a time. `tick(phases) -> TickBatch` has
-fixed shapes (B,) and (B, D), where B is the batch size given to `start` (at most the number of
-workers; rows beyond the seeds are padding, done from the start). On a network scenario
-`tick(actions)` takes (B, L) greens and returns a `NetTickBatch` (B, L, N / K), and `plans` holds
-the controlled lights' signal plans (None for the junction; sumo_bridge.layouts). Rows whose runs
-ended are masked (`done`), never dropped, so the controller sees the same shapes from the first
-tick to the last.
+Each worker (sumo_bridge.slots) hosts one simulation at a time. `tick(actions) -> TickBatch`
+takes a code per row and light, (B, L), and has fixed shapes (B,), (B, L), (B, L, N) and
+(B, L, K), where B is the batch size given to `start` (at most the number of workers; rows beyond
+the seeds are padding, done from the start) and `layout` the scenario's (sumo_bridge.layouts): the
+paper junction is one light of SUMO phase codes with its two directions as lanes; on a network
+the codes are greens, and `plans` holds the controlled lights' signal plans (None for the
+junction). Rows whose runs ended are masked (`done`), never dropped, so the controller sees the
+same shapes from the first tick to the last.
 In lockstep (`min_ready=None`) every running row answers each call; streaming (`min_ready=k`)
 returns as soon as k rows have, and the others are still stepping (neither valid nor done).
 `launch(row, seed)` starts a new run in a row whose run has ended; its first tick arrives with a
@@ -25,12 +26,12 @@ PR_SET_PDEATHSIG, which follows the *thread* that started them: create and tick 
 thread that outlives it, e.g. the main thread). Workers are not bound to a scenario:
 `set_scenario` switches the pool between runs.
 
-Per tick a phase code goes down and a fixed-layout record comes up (sumo_bridge.wire), each one
-read syscall. Measurement per tick (SPEC 4, sumo_bridge.measure) is "edge" (per-edge aggregates,
-the default) or "ordered" (the published summation order); a network's is RESCO's
-(sumo_bridge.netmeasure). With no more workers than cores, a worker polls for `spin_s` before it
+Per tick the codes go down and a fixed-layout record comes up (sumo_bridge.wire), each one
+read syscall. The junction's measurement per tick (SPEC 4, sumo_bridge.measure) is "edge"
+(per-edge aggregates, the default) or "ordered" (the published summation order); a network's is
+RESCO's. With no more workers than cores, a worker polls for `spin_s` before it
 sleeps on its pipe (SPIN_S). The module is over 400 lines because supervision, streaming and the
-per-tick bookkeeping share the pool's state; what differs per kind of scenario is in layouts.
+per-tick bookkeeping share the pool's state; what differs per kind of scenario is its layout.
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from sumo_bridge.generate import SumoFiles, build_scenario, check_network, sumo_version
-from sumo_bridge.layouts import JunctionLayout, NetLayout
+from sumo_bridge.layouts import Layout
 from sumo_bridge.netscenario import signal_plans
 from sumo_bridge.runs import Run
 from sumo_bridge.scenario import Scenario
@@ -54,7 +55,6 @@ from sumo_bridge.slots import SPIN_S, Slot, Waiting, stop_all
 from sumo_bridge.types import (
     LEAVE_LIGHT,
     BridgeError,
-    NetTickBatch,
     Reply,
     RunConfig,
     RunFailure,
@@ -66,7 +66,8 @@ log = logging.getLogger("sumo_bridge")
 
 
 def action_phases(scenario: Scenario, actions: np.ndarray, set_mask: np.ndarray | None = None):
-    """Map actions (0 = NS green, 1 = EW green) to SUMO phase indices; -1 where not `set_mask`."""
+    """Map the junction's actions (B,) (0 = NS green, 1 = EW green) to its light's SUMO phase
+    indices (B, 1), the codes `tick` takes; -1 where not `set_mask`."""
     actions = np.asarray(actions)
     integer = np.issubdtype(actions.dtype, np.integer) or actions.dtype == bool
     if (
@@ -79,12 +80,14 @@ def action_phases(scenario: Scenario, actions: np.ndarray, set_mask: np.ndarray 
     phases = table[actions.astype(np.int64)]
     if set_mask is not None:
         phases = np.where(np.asarray(set_mask, dtype=bool), phases, np.int32(LEAVE_LIGHT))
-    return phases.astype(np.int32)
+    return phases.astype(np.int32)[:, None]
 
 
+# the pool's own options that every run's config carries
+_RUN_OPTIONS = ("max_ticks", "max_time", "measure_mode", "trip_outputs", "per_second", "out_root",
+                "keep_outputs")  # fmt: skip
 DETECTION_M = 200.0  # a network run's default detection distance (RESCO's learners, max-pressure)
 LIGHT_POLICIES = ("every_tick", "on_switch", "program")
-Batch = TickBatch | NetTickBatch
 
 
 def _light(
@@ -160,7 +163,7 @@ class SumoPool:
         self.sumo_version = sumo_version()
         self.errors: list[BridgeError] = []
         self._slots: list[Slot | None] = [None] * workers
-        self._batch: Batch | None = None
+        self._batch: TickBatch | None = None
         # Per-tick bookkeeping, kept up to date instead of rescanned: the rows whose fresh record
         # waits for a phase, and the rows whose worker has an outstanding message.
         self._ready: list[int] = []
@@ -196,9 +199,9 @@ class SumoPool:
         self.plans = signal_plans(scenario) if scenario.is_network else None
         if self.plans is None:
             self.num_phases = check_network(scenario, self.files.net_file)
-            self._layout: JunctionLayout | NetLayout = JunctionLayout(self.num_phases)
+            self.layout = Layout.junction(self.num_phases, len(scenario.directions))
         else:
-            self._layout = NetLayout(self.plans)
+            self.layout = Layout.network(self.plans)
         self.scenario = scenario
 
     @property
@@ -248,15 +251,9 @@ class SumoPool:
             decision_interval=sc.simulation.decision_interval,
             sumo_options=sc.simulation.sumo_options,
             disturbances=sc.disturbances,
-            max_ticks=self.max_ticks,
-            max_time=self.max_time,
-            measure_mode=self.measure_mode,
-            trip_outputs=self.trip_outputs,
-            per_second=self.per_second,
-            out_root=self.out_root,
             plans=self.plans or (),
             yellow_s=sc.signals.yellow_s if network else 3,  # type: ignore[union-attr]
-            keep_outputs=self.keep_outputs,
+            **{option: getattr(self, option) for option in _RUN_OPTIONS},
         )
         return replace(cfg, **overrides)
 
@@ -279,7 +276,7 @@ class SumoPool:
         detection_m: float | None = None,
         light_policy: str | None = None,
         faults: dict[int, tuple[str, int, int]] | None = None,
-    ) -> Batch:
+    ) -> TickBatch:
         """Start one run per seed (row i = seeds[i]) and return the first tick.
 
         Junction (first tick at t = interval): the initial light is set before the first step,
@@ -309,7 +306,7 @@ class SumoPool:
         faults = faults or {}
         self._rows = [None] * b
         self._ready = []
-        batch = self._layout.empty(b)
+        batch = self.layout.empty(b)
         batch.done[:] = True
         self._batch = batch
         for i, seed in enumerate(seeds):
@@ -364,7 +361,7 @@ class SumoPool:
         r = self._row(row)
         if r is None or self._batch is None:
             raise RuntimeError(f"ticks(): row {row} holds no run")
-        return self._layout.decode(r.records, r.phases, self._batch)  # type: ignore[arg-type]
+        return self.layout.decode(r.records, r.phases, self._batch)
 
     def _row(self, row: int) -> Run | None:
         return self._rows[row] if self._rows and 0 <= row < len(self._rows) else None
@@ -375,10 +372,11 @@ class SumoPool:
         self._batch.done[i] = False
         self._send(i, ("start", self._rows[i].config()))
 
-    def tick(self, phases: np.ndarray | Sequence[int], min_ready: int | None = None) -> Batch:
-        """Set the phase of each row that was valid in the last batch (-1 = leave the light
-        alone) and step it to its next decision; the other rows' entries are ignored. On a
-        network, `phases` is (B, L) int: a green per light (action index), -1 = keep.
+    def tick(self, actions: np.ndarray | Sequence, min_ready: int | None = None) -> TickBatch:
+        """Set the lights of each row that was valid in the last batch and step it to its next
+        decision; the other rows' entries are ignored. `actions` is (B, L) int, a code per light
+        (the junction's SUMO phase, `action_phases`; a network's green, its action index), -1 =
+        leave the light alone.
 
         Lockstep (`min_ready=None`): wait for every running row. Streaming (`min_ready=k`):
         return once k rows have answered (fewer if fewer are running), with every other answer
@@ -389,7 +387,7 @@ class SumoPool:
         if min_ready is not None and min_ready < 1:
             raise ValueError(f"min_ready: expected None or >= 1, got {min_ready}")
         ready = self._ready
-        codes = self._layout.codes(np.asarray(phases), self._batch.done.shape[0], ready)
+        codes = self.layout.codes(np.asarray(actions), self._batch.done.shape[0], ready)
         self._ready = []
         rows, slots, send, wait_s = self._rows, self._slots, self._waiting.send, self.timeout_s
         for i in ready:
@@ -416,7 +414,7 @@ class SumoPool:
         assert slot is not None
         self._waiting.send(i, slot, msg, self.timeout_s if timeout_s is None else timeout_s)
 
-    def _collect(self, need: int) -> Batch:
+    def _collect(self, need: int) -> TickBatch:
         """Replies of at least `need` outstanding rows, applied; the batch as a copy."""
         batch = self._batch
         assert batch is not None
@@ -454,7 +452,7 @@ class SumoPool:
         assert row is not None and batch is not None
         if kind == "rec":
             row.records.append(payload)
-            self._layout.write(batch, i, payload)  # type: ignore[arg-type]
+            self.layout.write(batch, i, payload)
             batch.valid[i] = True
             self._ready.append(i)
         elif kind == "done":

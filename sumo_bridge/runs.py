@@ -19,7 +19,7 @@ class Run:
     faults: tuple[str, int, int] | None  # test hook: (kind, at_tick, attempts it applies to)
     attempt: int = 1
     records: list[bytes] = field(default_factory=list)  # packed, as delivered (sumo_bridge.wire)
-    phases: list[int] = field(default_factory=list)  # the code sent after each record
+    phases: list[bytes] = field(default_factory=list)  # the codes sent after each record
     done: bool = False
     result: RunSummary | RunFailure | None = None
     first_error: str = ""

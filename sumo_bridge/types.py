@@ -1,7 +1,7 @@
 """Typed messages of the bridge: per-tick batches (numpy, fixed shapes) and per-run summaries.
 
-Shapes: B simulations (batch rows), D = 2 directions in the order (NS, EW); on a network, L
-controlled lights, N observed lanes and K outbound lanes per light (padded to the largest light).
+Shapes: B simulations (batch rows), L controlled lights, N observed lanes and K outbound lanes
+per light (padded to the largest light); the paper's junction is L = 1, N = 2 (NS, EW), K = 1.
 """
 
 from __future__ import annotations
@@ -14,68 +14,38 @@ import numpy as np
 
 from sumo_bridge.scenario import Disturbances
 
-NUM_DIRECTIONS = 2
-LEAVE_LIGHT = -1  # phase code for "leave the light alone" in SumoPool.tick
+LEAVE_LIGHT = -1  # a light's code for "leave it alone" in SumoPool.tick
 Reply = tuple[str, Any]  # a worker's reply: (kind, payload); see sumo_bridge.worker
 
 
-class TickRecord(NamedTuple):
-    """One decision tick of one simulation, as a worker sends it (plain Python scalars)."""
-
-    time: float
-    tick: int  # 1-based index of this decision tick in the run
-    count: tuple[int, int]
-    heavy: tuple[int, int]
-    bus: tuple[int, int]
-    idle: tuple[float, float]
-    co2: tuple[float, float]
-    phase_shown: int  # SUMO's current phase index, read after the step (before any set)
-    weather: bool
-    pending: int  # vehicles waiting for insertion (the insertion backlog)
-
-
 class TickBatch(NamedTuple):
-    """Measurements of B simulations at one lockstep tick (SPEC 3-4). Mask rows with `valid`.
+    """Measurements of B simulations at one tick, per controlled light and observed lane, padded
+    with zeros past each light's lanes (`SumoPool.layout` says which entries are real). Mask rows
+    with `valid`.
 
     `done` is true once a row's run has ended (or failed, or the row is padding); its other fields
     then hold the last values. `valid` marks a fresh tick of a live run.
+
+    The paper's junction is one light (L = 1) whose two lanes are the directions (N = 2, in the
+    order NS, EW): `count`, `heavy` (buses + trucks) and `bus` on the direction's incoming edges,
+    `idle` and `co2` SUMO's sums over them (SPEC 4), `phase` SUMO's phase index shown; the other
+    lane fields are 0. A network (RESCO.md 4: per lane n of light l, the vehicles on the lane
+    whose next traffic light is at most the run's `detection_m` ahead): `count` detected,
+    `halting` of them slower than 0.1 m/s, `queue` those with a RESCO wait, `approach` the others,
+    `wait` their RESCO waits summed, `speed` their speeds summed, `bus` and `heavy` (bus, coach,
+    truck, trailer) by vehicle class; `idle` and `co2` SUMO's own sums over the whole lane
+    (lane.getWaitingTime, lane.getCO2Emission), the paper's cost measures; `phase` the green
+    shown (action index, -1: none); `out_queue` the RESCO queue of each outbound lane as its
+    owner light measures it.
     """
 
     time: np.ndarray  # (B,) float64, s
     done: np.ndarray  # (B,) bool
     valid: np.ndarray  # (B,) bool
-    count: np.ndarray  # (B, D) int32, true vehicles on the direction's incoming edges
-    heavy: np.ndarray  # (B, D) int32, buses + trucks there
-    bus: np.ndarray  # (B, D) int32, buses there
-    idle: np.ndarray  # (B, D) float64, summed waiting time, s
-    co2: np.ndarray  # (B, D) float64, summed CO2 emission rate, mg/s
-    phase_shown: np.ndarray  # (B,) int32, SUMO's current phase index
-    weather: np.ndarray  # (B,) bool, weather disturbance active
     tick: np.ndarray  # (B,) int32, 1-based decision index (0 before the first)
-    pending: np.ndarray  # (B,) int32, insertion backlog
-
-
-class NetTickBatch(NamedTuple):
-    """Measurements of B simulations of a network at one tick (per light and lane, padded with
-    zeros past each light's lanes; the plans in `SumoPool.plans` say which entries are real).
-    `done` and `valid` as in TickBatch.
-
-    Per lane n of light l (RESCO.md 4: the vehicles on the lane whose next traffic light is at
-    most the run's `detection_m` ahead): `count` detected, `halting` of them slower than 0.1 m/s,
-    `queue` those with a RESCO wait, `approach` the others, `wait` their RESCO waits summed,
-    `speed` their speeds summed, `bus` and `heavy` (bus, coach, truck, trailer) by vehicle class.
-    `idle` and `co2` are SUMO's own sums over the whole lane (lane.getWaitingTime,
-    lane.getCO2Emission), the paper's cost measures. `out_queue`: the RESCO queue of each
-    outbound lane as its owner light measures it.
-    """
-
-    time: np.ndarray  # (B,) float64, s
-    done: np.ndarray  # (B,) bool
-    valid: np.ndarray  # (B,) bool
-    tick: np.ndarray  # (B,) int32, 1-based decision index (1: the observation at begin)
     weather: np.ndarray  # (B,) bool, weather disturbance active
     pending: np.ndarray  # (B,) int32, insertion backlog
-    phase: np.ndarray  # (B, L) int32, current green (action index); -1: no green shown
+    phase: np.ndarray  # (B, L) int32, the light's phase as its driving codes it
     count: np.ndarray  # (B, L, N) int32
     halting: np.ndarray  # (B, L, N) int32
     queue: np.ndarray  # (B, L, N) int32
@@ -89,16 +59,16 @@ class NetTickBatch(NamedTuple):
     out_queue: np.ndarray  # (B, L, K) int32
 
 
-NET_LANE_INT = ("count", "halting", "queue", "approach", "bus", "heavy")
-NET_LANE_FLOAT = ("wait", "speed", "co2", "idle")
-NET_HEAD = struct.Struct("<di?i")  # time, tick, weather, pending: a network record's first bytes
-NET_CELL = struct.Struct("<6i4d")  # one (light, lane) cell: NET_LANE_INT, then NET_LANE_FLOAT
-_CELL_DTYPE = np.dtype([(f, "<i4") for f in NET_LANE_INT] + [(f, "<f8") for f in NET_LANE_FLOAT])
+LANE_INT = ("count", "halting", "queue", "approach", "bus", "heavy")
+LANE_FLOAT = ("wait", "speed", "co2", "idle")
+HEAD = struct.Struct("<di?i")  # time, tick, weather, pending: a record's first bytes
+CELL = struct.Struct("<6i4d")  # one (light, lane) cell: LANE_INT, then LANE_FLOAT
+_CELL_DTYPE = np.dtype([(f, "<i4") for f in LANE_INT] + [(f, "<f8") for f in LANE_FLOAT])
 
 
-def net_record_dtype(lights: int, lanes: int, out_lanes: int) -> np.dtype:
-    """The packed record of one network tick, as a worker sends it: the head (NET_HEAD), phase,
-    the (L, N) lane cells (NET_CELL each), out_queue. A run's records decode in one frombuffer."""
+def record_dtype(lights: int, lanes: int, out_lanes: int) -> np.dtype:
+    """The packed record of one tick, as a worker sends it: the head (HEAD), phase, the (L, N)
+    lane cells (CELL each), out_queue. A run's records decode in one frombuffer."""
     return np.dtype(
         [
             ("time", "<f8"), ("tick", "<i4"), ("weather", "?"), ("pending", "<i4"),
@@ -109,49 +79,39 @@ def net_record_dtype(lights: int, lanes: int, out_lanes: int) -> np.dtype:
     )  # fmt: skip
 
 
-def net_batch_views(records: np.ndarray, done: np.ndarray, valid: np.ndarray) -> NetTickBatch:
-    """A NetTickBatch whose fields are views into (B,) or (T,) records (net_record_dtype)."""
+def batch_views(records: np.ndarray, done: np.ndarray, valid: np.ndarray) -> TickBatch:
+    """A TickBatch whose fields are views into (B,) or (T,) records (record_dtype)."""
     lanes = records["lanes"]
-    return NetTickBatch(
+    return TickBatch(
         time=records["time"], done=done, valid=valid, tick=records["tick"],
         weather=records["weather"], pending=records["pending"], phase=records["phase"],
-        **{f: lanes[f] for f in NET_LANE_INT + NET_LANE_FLOAT},
+        **{f: lanes[f] for f in LANE_INT + LANE_FLOAT},
         out_queue=records["out_queue"],
     )  # fmt: skip
 
 
-def empty_batch(b: int) -> TickBatch:
-    d = NUM_DIRECTIONS
-    return TickBatch(
-        time=np.zeros(b, np.float64),
-        done=np.zeros(b, bool),
-        valid=np.zeros(b, bool),
-        count=np.zeros((b, d), np.int32),
-        heavy=np.zeros((b, d), np.int32),
-        bus=np.zeros((b, d), np.int32),
-        idle=np.zeros((b, d), np.float64),
-        co2=np.zeros((b, d), np.float64),
-        phase_shown=np.full(b, -1, np.int32),
-        weather=np.zeros(b, bool),
-        tick=np.zeros(b, np.int32),
-        pending=np.zeros(b, np.int32),
-    )
+class RecordBuffer:
+    """One tick's record of an (L, N, K) layout, packed in place (padding cells and out lanes
+    stay zero unless written): `cell` writes a (light, lane) cell, `pack` the head and phases."""
 
+    def __init__(self, lights: int, lanes: int, out_lanes: int):
+        self.dtype = record_dtype(lights, lanes, out_lanes)
+        self.buf = bytearray(self.dtype.itemsize)
+        self._phase = struct.Struct(f"<{lights}i")
+        cells = HEAD.size + self._phase.size
+        self.cells, self.lanes = cells, lanes
+        self.out = struct.Struct(f"<{lights * out_lanes}i")
+        self.out_at = cells + lights * lanes * CELL.size
 
-def write_record(batch: TickBatch, row: int, flat: tuple) -> None:
-    """Fill one row of a (mutable, freshly built) batch from a flat record (wire.unpack_record)."""
-    (t, tick, c0, c1, k0, k1, b0, b1, i0, i1, x0, x1, phase, weather, pending) = flat
-    batch.time[row] = t
-    batch.tick[row] = tick
-    count, heavy, bus, idle, co2 = batch.count, batch.heavy, batch.bus, batch.idle, batch.co2
-    count[row, 0], count[row, 1] = c0, c1
-    heavy[row, 0], heavy[row, 1] = k0, k1
-    bus[row, 0], bus[row, 1] = b0, b1
-    idle[row, 0], idle[row, 1] = i0, i1
-    co2[row, 0], co2[row, 1] = x0, x1
-    batch.phase_shown[row] = phase
-    batch.weather[row] = weather
-    batch.pending[row] = pending
+    def offset(self, light: int, lane: int) -> int:
+        """Where cell (light, lane) starts in `buf`."""
+        return self.cells + (light * self.lanes + lane) * CELL.size
+
+    def pack(self, t: float, tick: int, weather: bool, pending: int, phase) -> bytes:
+        buf = self.buf
+        HEAD.pack_into(buf, 0, t, tick, weather, pending)
+        self._phase.pack_into(buf, HEAD.size, *phase)
+        return bytes(buf)
 
 
 @dataclass(frozen=True)
@@ -238,15 +198,17 @@ class RunConfig:
     # so the cheaper "edge" is the default.
     measure_mode: str = "edge"
     trip_outputs: bool = True  # tripinfo (+ emissions device) and statistics for the truth
-    # also sample idle and CO2 after every 1 s step; their sums join the truth (measure.Measure)
+    # also sample idle and CO2 after every 1 s step; their sums join the truth (the junction's
+    # measure.DirectionMeasure)
     per_second: bool = False
     # where the run's folder of SUMO outputs is made (None: the system's temp dir); a pool gives
     # its own, removed when it closes, so a killed worker's outputs do not outlive the pool
     out_root: str | None = None
     fault: tuple[str, int] | None = None  # test hook: ("raise" | "hang" | "exit", at_tick)
-    # A network run (sumo_bridge.netsim) when `plans` is not empty: the controlled lights' plans
-    # (sumo_bridge.signals.LightPlan, in light order), the yellow time, the detection distance
-    # of the RESCO measures and the light policy ("program": the net's own programs run).
+    # A network run (sumo_bridge.lights.GreenLights) when `plans` is not empty: the controlled
+    # lights' plans (sumo_bridge.signals.LightPlan, in light order), the yellow time, the
+    # detection distance of the RESCO measures and the light policy ("program": the net's own
+    # programs run).
     plans: tuple[Any, ...] = ()
     yellow_s: int = 3
     detection_m: float = 200.0

@@ -1,8 +1,8 @@
 """The pipe protocol between the pool and its workers: small typed binary frames.
 
 A frame is a 5-byte header (kind, payload length) and a payload. The two messages of every
-decision tick have fixed binary layouts (a phase code, or a network's int32 green per light; a
-TickRecord, or a network's packed record: sumo_bridge.types.net_record_dtype), everything else
+decision tick have fixed binary layouts (an int32 code per light, or -1 for every light; a
+packed record: sumo_bridge.types.record_dtype), everything else
 (start, replay, summaries, errors) is pickled. One syscall per frame on the hot path keeps the
 lockstep round trip short. Reads loop until the frame is complete; EOF (the peer died) raises
 EOFError. Raw file descriptors rather than multiprocessing's Connection: Connection.recv pickles
@@ -19,51 +19,16 @@ from typing import Any
 
 import numpy as np
 
-from sumo_bridge.types import TickRecord
-
 HEADER = struct.Struct("<BI")
 PICKLED, TICK, RECORD, ACTIONS = 1, 2, 3, 4
 _PHASE = struct.Struct("<i")
-# time, tick, count(2), heavy(2), bus(2), idle(2), co2(2), phase_shown, weather, pending
-_RECORD = struct.Struct("<di6i4di?i")
-# The same layout as a numpy record: a run's packed records decode in one call.
-RECORD_DTYPE = np.dtype(
-    {
-        "names": [
-            *("time", "tick", "count", "heavy", "bus", "idle", "co2"),
-            *("phase_shown", "weather", "pending"),
-        ],
-        "formats": [
-            *("<f8", "<i4", ("<i4", 2), ("<i4", 2), ("<i4", 2), ("<f8", 2), ("<f8", 2)),
-            *("<i4", "?", "<i4"),
-        ],
-        "offsets": [0, 8, 12, 20, 28, 36, 52, 68, 72, 73],
-        "itemsize": _RECORD.size,
-    }
-)
 _CHUNK = 1 << 16  # first read of a frame
 _left: dict[int, bytes] = {}  # fd -> bytes read beyond the last frame
 _TICK_FRAMES: dict[int, bytes] = {}  # phase code -> its whole frame
 
 
-def pack_record(rec: TickRecord | bytes) -> bytes:
-    """A record's bytes (a network record comes packed already)."""
-    if isinstance(rec, bytes):
-        return rec
-    return _RECORD.pack(
-        rec.time, rec.tick, *rec.count, *rec.heavy, *rec.bus, *rec.idle, *rec.co2,
-        rec.phase_shown, rec.weather, rec.pending,
-    )  # fmt: skip
-
-
-def unpack_record(data: bytes) -> tuple:
-    """The flat tuple (time, tick, c_NS, c_EW, k_NS, k_EW, b_NS, b_EW, idle_NS, idle_EW, co2_NS,
-    co2_EW, phase_shown, weather, pending)."""
-    return _RECORD.unpack(data)
-
-
-def unpack_records(records: list[bytes], dtype: np.dtype = RECORD_DTYPE) -> np.ndarray:
-    """Packed records (pack_record) as one (T,) array of their dtype."""
+def unpack_records(records: list[bytes], dtype: np.dtype) -> np.ndarray:
+    """Packed records (sumo_bridge.types.record_dtype) as one (T,) array."""
     return np.frombuffer(b"".join(records), dtype=dtype)
 
 
@@ -125,7 +90,7 @@ def send_obj(fd: int, obj: Any) -> None:
 
 
 def send_tick(fd: int, phase: int | bytes) -> None:
-    """A tick: a phase code, or a network's greens (int32 per light, as bytes)."""
+    """A tick: one code per light (int32 each, as bytes), or -1 for every light (the floors)."""
     if isinstance(phase, bytes):
         _write(fd, _frame(ACTIONS, phase))
         return
@@ -135,8 +100,8 @@ def send_tick(fd: int, phase: int | bytes) -> None:
     _write(fd, frame)
 
 
-def send_record(fd: int, rec: TickRecord | bytes) -> None:
-    send_frame(fd, RECORD, pack_record(rec))
+def send_record(fd: int, rec: bytes) -> None:
+    send_frame(fd, RECORD, rec)
 
 
 def decode(kind: int, payload: bytes) -> tuple:

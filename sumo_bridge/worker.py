@@ -25,9 +25,8 @@ from collections.abc import Callable
 from multiprocessing.connection import Connection
 
 from sumo_bridge import wire
-from sumo_bridge.netsim import make_simulation
 from sumo_bridge.simulation import Simulation
-from sumo_bridge.types import LEAVE_LIGHT, TickRecord
+from sumo_bridge.types import LEAVE_LIGHT
 
 
 def _die_with_parent() -> None:
@@ -48,9 +47,9 @@ def _spin_until_readable(poller: select.poll, spin_s: float) -> None:
 
 
 def worker_main(down: Connection, up: Connection, spin_s: float = 0.0) -> None:
-    """Serve one run at a time (a junction's or a network's: sumo_bridge.netsim.make_simulation):
-    ("start", RunConfig) | ("tick", phase or greens) | ("replay", cfg, phases)
-    | ("bare", cfg, relay) | ("probe",) | ("close",). Replies: ("rec", TickRecord) | ("done",
+    """Serve one run at a time (a junction's or a network's: sumo_bridge.simulation):
+    ("start", RunConfig) | ("tick", codes) | ("replay", cfg, codes)
+    | ("bare", cfg, relay) | ("probe",) | ("close",). Replies: ("rec", packed record) | ("done",
     RunSummary) | ("recs", ([packed records], summary)) | ("error", traceback text) | ...
     Frames per sumo_bridge.wire: requests come on `down`, replies go on `up`. Ctrl-C is the
     parent's to handle; the worker ignores SIGINT.
@@ -85,14 +84,14 @@ def _serve(down: Connection, up: Connection, spin_s: float) -> None:
             child = True
         try:
             if op == "start":
-                sim = make_simulation(msg[1])
+                sim = Simulation(msg[1])
                 reply = _step_reply(sim, sim.start())
             elif op == "tick":
                 if sim is None:
                     raise RuntimeError("tick before start")
                 reply = _step_reply(sim, sim.tick(msg[1]))
             elif op == "replay":
-                sim = make_simulation(msg[1])
+                sim = Simulation(msg[1])
                 recs = [sim.start()]
                 for phase in msg[2]:
                     if recs[-1] is None:
@@ -101,12 +100,11 @@ def _serve(down: Connection, up: Connection, spin_s: float) -> None:
                 summary = None
                 if recs[-1] is None:
                     summary, sim = sim.close(), None
-                packed = [wire.pack_record(r) if r is not None else None for r in recs]
-                reply = ("recs", (packed, summary))
+                reply = ("recs", (recs, summary))
             elif op == "probe":
                 reply = ("probe", {"pid": os.getpid(), "modules": sorted(sys.modules)})
             elif op == "bare":
-                sim = make_simulation(msg[1])
+                sim = Simulation(msg[1])
                 sim.start(advance=False)
                 steps = sim.run_to_end(_beat(fd, out, poller, spin_s) if msg[2] else None)
                 sim.cleanup()
@@ -182,7 +180,7 @@ def _beat(fd: int, out: int, poller: select.poll, spin_s: float) -> Callable[[],
     return beat
 
 
-def _step_reply(sim: Simulation, rec: TickRecord | bytes | None) -> tuple:
+def _step_reply(sim: Simulation, rec: bytes | None) -> tuple:
     if rec is not None:
         return ("rec", rec)
     return ("done", sim.close())

@@ -1,4 +1,5 @@
-"""The sensor channel (SPEC 3): binomial detection, occlusion by heavy vehicles, floor at 0.
+"""The sensor channel (SPEC 3): binomial detection, occlusion by heavy vehicles, floor at 0; for
+the paper's junction per direction (`observe`), for a network's light per lane (`observe_lanes`).
 
 Per direction d, with N_d true vehicles, K_d heavy vehicles (buses + trucks), weather flag w:
 
@@ -10,7 +11,17 @@ Per direction d, with N_d true vehicles, K_d heavy vehicles (buses + trucks), we
 
 Only the count is noisy; CO2 and the bus count pass through exactly. The sum of K iid categorical
 draws is drawn exactly through its multinomial counts (a chain of binomials), so there is no static
-bound on K. Keys: the driver makes the run's root key ``jax.random.key(seed)`` and passes the
+bound on K.
+
+Per lane (a network's light) with true queue q, approach a (count N = q + a), heavy vehicles K and
+the weather flag: each vehicle is detected independently with the same p (computed from the
+lane's N), so q' ~ Binomial(q, p), a' ~ Binomial(a, p); with occlusion (the same rule and draw)
+the hidden vehicles come off the approaching vehicles first, then the queue; the detected count is
+q' + a'. Outbound queues are thinned with the p of their own count. Waits, speeds, buses and the
+current phase pass through exactly (as CO2 and buses do per direction). With ``noise=False``
+(RESCO's clean detectors) the observation is the measurement.
+
+Keys: the driver makes the run's root key ``jax.random.key(seed)`` and passes the
 sensor half of ``tick_keys(root, tick)`` here (tick = the 1-based decision index), so every
 controller given the same seed and the same traffic sees the same draws.
 """
@@ -22,6 +33,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
+from traffic_control.network import LaneObs
 from traffic_control.types import Measurement, Observation
 
 Array = jax.Array
@@ -96,6 +108,23 @@ def _categorical_sum(key: Array, k: Array, probs: tuple[float, ...]) -> Array:
     return total + (len(probs) - 1) * remaining
 
 
+def thin(key: Array, n: Array, p: Array) -> Array:
+    """Binomial(n, p) detections of n true vehicles (floats), within [0, n]."""
+    # binomial samplers may overshoot by rounding
+    return jnp.clip(jax.random.binomial(key, n, p, dtype=n.dtype), 0.0, n)
+
+
+def hidden(key: Array, heavy: Array, n: Array, cfg: SensorConfig) -> Array:
+    """The vehicles hidden behind K heavy ones among N (floats): the sum of K iid draws from
+    {0, 1, ...} w.p. `occlusion_probs` where K > 0 and N >= ratio K, else 0."""
+    draws = _categorical_sum(key, heavy, cfg.occlusion_probs)
+    return jnp.where((heavy > 0) & (n >= cfg.occlusion_ratio * heavy), draws, 0.0)
+
+
+def _like(x: Array, ref: Array) -> Array:
+    return jnp.round(x).astype(jnp.asarray(ref).dtype)
+
+
 def observe(key: Array, measurement: Measurement, cfg: SensorConfig) -> Observation:
     """SPEC 3 for one tick of one simulation. Returns counts with the dtype of the true counts."""
     count = jnp.asarray(measurement.count)
@@ -113,15 +142,45 @@ def observe(key: Array, measurement: Measurement, cfg: SensorConfig) -> Observat
     detect_key, occlusion_key = jax.random.split(key)
     n = count.astype(dtype)
     p = detection_probability(count, measurement.weather, cfg)
-    detected = jax.random.binomial(detect_key, n, p, dtype=dtype)
-    detected = jnp.clip(detected, 0.0, n)  # binomial samplers may overshoot by rounding
+    detected = thin(detect_key, n, p)
     if cfg.occlusion:
-        k = heavy.astype(dtype)
-        hidden = _categorical_sum(occlusion_key, k, cfg.occlusion_probs)
-        applies = (k > 0) & (n >= cfg.occlusion_ratio * k)
-        detected = jnp.maximum(detected - jnp.where(applies, hidden, 0.0), 0.0)
+        hide = hidden(occlusion_key, heavy.astype(dtype), n, cfg)
+        detected = jnp.maximum(detected - hide, 0.0)
     return Observation(
-        count=jnp.round(detected).astype(count.dtype),
+        count=_like(detected, count),
         co2=jnp.asarray(measurement.co2),
         bus=jnp.asarray(measurement.bus),
+    )
+
+
+def observe_lanes(
+    key: Array,
+    obs: LaneObs,
+    heavy: Array,  # (N,) buses + trucks detected per lane
+    weather: Array,  # () bool
+    cfg: SensorConfig,
+    noise: bool = True,
+) -> LaneObs:
+    """The noisy lane observation of one light at one tick (counts keep their dtype)."""
+    if not noise:
+        return obs
+    dtype = jnp.result_type(float)
+    k_queue, k_approach, k_out, k_hide = jax.random.split(key, 4)
+    queue = jnp.asarray(obs.queue).astype(dtype)
+    approach = jnp.asarray(obs.approach).astype(dtype)
+    p = detection_probability(queue + approach, weather, cfg)
+    q = thin(k_queue, queue, p)
+    a = thin(k_approach, approach, p)
+    if cfg.occlusion:
+        hide = hidden(k_hide, jnp.asarray(heavy).astype(dtype), queue + approach, cfg)
+        from_approach = jnp.minimum(hide, a)
+        a = a - from_approach
+        q = jnp.maximum(q - (hide - from_approach), 0.0)
+    out = jnp.asarray(obs.out_queue).astype(dtype)
+    o = thin(k_out, out, detection_probability(out, weather, cfg))
+    return obs._replace(
+        queue=_like(q, obs.queue),
+        approach=_like(a, obs.approach),
+        count=_like(q + a, obs.count),
+        out_queue=_like(o, obs.out_queue),
     )

@@ -6,8 +6,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from closedloop.driver import run_chunk, stream_runs
-from sumo_bridge.types import LEAVE_LIGHT, RunFailure, RunSummary, empty_batch
+from closedloop.driver import Wiring, run_chunk, stream_runs, wiring_for
+from sumo_bridge.layouts import Layout
+from sumo_bridge.types import LEAVE_LIGHT, RunFailure, RunSummary
 from traffic_control.registry import make
 from traffic_control.sensor import SensorConfig
 
@@ -33,7 +34,7 @@ class FakePool:
         self.calls = 0
 
     def _batch(self, moved):
-        b = empty_batch(self.workers)
+        b = Layout.junction(4, 2).empty(self.workers)  # one light, a lane per direction
         b.done[:] = True
         for r, (seed, t) in self.rows.items():
             done = t > self.lengths[seed]
@@ -41,10 +42,10 @@ class FakePool:
             b.valid[r] = r in moved and not done
             b.tick[r] = min(t, self.lengths[seed])
             b.time[r] = 10.0 * b.tick[r]
-            b.count[r] = (20, 0)
-            b.bus[r] = (1, 0)
-            b.idle[r] = (float(t), 0.0)
-            b.co2[r] = (1000.0, 0.0)
+            b.count[r, 0] = (20, 0)
+            b.bus[r, 0] = (1, 0)
+            b.idle[r, 0] = (float(t), 0.0)
+            b.co2[r, 0] = (1000.0, 0.0)
         return b
 
     def start(self, seeds, batch_size, initial_phase, initial_duration):
@@ -99,7 +100,7 @@ def test_run_chunk__on_switch_sets_the_light_only_when_the_decision_changes():
     np.testing.assert_array_equal(out[0].ticks["light_set"], actions != previous)
     # NS is much heavier: switch to NS at once, hold, switch back after max_evals, and so on
     assert actions[0] == 0 and 0 < out[0].metrics["switches"] < 19
-    sent = np.stack(pool.sent)[:, 0]
+    sent = np.stack(pool.sent)[:, 0, 0]
     expected = np.where(actions != previous, 2 * actions, LEAVE_LIGHT)
     np.testing.assert_array_equal(sent, expected)
 
@@ -111,7 +112,7 @@ def test_run_chunk__every_tick_controllers_set_the_light_at_every_live_tick(name
     outs = run_chunk(pool, controller, params, [1, 2], SensorConfig())
     assert all(o.ticks["light_set"].all() for o in outs)
     sent = np.stack(pool.sent)
-    assert sent.shape == (6, 2) and (sent[:4] >= 0).all()  # both rows live for 4 ticks
+    assert sent.shape == (6, 2, 1) and (sent[:4] >= 0).all()  # both rows live for 4 ticks
     assert (sent[4:, 0] >= 0).all()  # row 1 goes on; row 2's entries no longer reach a worker
 
 
@@ -136,6 +137,12 @@ def test_stream_runs__refills_rows_and_streaming_gives_the_lockstep_outputs():
         np.testing.assert_array_equal(by_seed[o.seed].ticks["observed_ns"], o.ticks["observed_ns"])
         assert by_seed[o.seed].metrics == o.metrics
     assert staggered.calls > lockstep.calls  # rows really were in flight
+
+
+def test_wiring_for__the_junction_wiring_is_a_wiring():
+    wiring = wiring_for(FakePool(2, {1: 3}), *make("rule_based"), SensorConfig())
+    assert isinstance(wiring, Wiring) and wiring.lights == 1
+    assert wiring.no_commands(2).shape == (2, 1)  # one light: the pool's (B, L) codes
 
 
 def test_stream_runs__rejects_duplicate_seeds():

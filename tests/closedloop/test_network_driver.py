@@ -2,40 +2,18 @@
 every row decided in one call, per-light commands by light policy, RESCO metrics per run."""
 
 from types import SimpleNamespace
-from typing import NamedTuple
 
 import numpy as np
 import pytest
 
-from closedloop.driver import run_chunk
-from sumo_bridge import RunSummary
+from closedloop.driver import Wiring, run_chunk, wiring_for
+from sumo_bridge import RunSummary, TickBatch
 from sumo_bridge.signals import LightPlan
 from traffic_control.network import plan_arrays
 from traffic_control.registry import make
 from traffic_control.sensor import SensorConfig
 
 L, N, K = 2, 3, 1
-
-
-class FakeNetBatch(NamedTuple):  # the NetTickBatch fields the driver reads
-    time: np.ndarray
-    done: np.ndarray
-    valid: np.ndarray
-    tick: np.ndarray
-    weather: np.ndarray
-    pending: np.ndarray
-    phase: np.ndarray
-    count: np.ndarray
-    halting: np.ndarray
-    queue: np.ndarray
-    approach: np.ndarray
-    bus: np.ndarray
-    heavy: np.ndarray
-    wait: np.ndarray
-    speed: np.ndarray
-    co2: np.ndarray
-    idle: np.ndarray
-    out_queue: np.ndarray
 
 
 def _light(tls, greens, inbound):
@@ -60,7 +38,7 @@ class FakeNetPool:
     def _batch(self):
         w = self.workers
         z = np.zeros((w, L, N), np.int32)
-        b = FakeNetBatch(
+        b = TickBatch(
             time=np.zeros(w), done=np.ones(w, bool), valid=np.zeros(w, bool),
             tick=np.zeros(w, np.int32), weather=np.zeros(w, bool), pending=np.zeros(w, np.int32),
             phase=np.zeros((w, L), np.int32), count=z.copy(), halting=z.copy(), queue=z.copy(),
@@ -116,6 +94,14 @@ def test_network_driver__every_light_decided_and_commanded_per_light():
     assert out.metrics["switches"] == 1  # light 0 goes from green 0 to 1 once
     assert out.metrics["cum_idle"] == 6 * L * N * 1.0
     assert out.ticks["queue_0"][0] == 7 and out.ticks["observed_1"][0] == 5
+
+
+def test_wiring_for__the_network_wiring_is_a_wiring():
+    pool = FakeNetPool(workers=2, lengths={1: 1})
+    controller, params = make("max_pressure", plans=plan_arrays(pool.plans))
+    wiring = wiring_for(pool, controller, params, SensorConfig())
+    assert isinstance(wiring, Wiring) and wiring.lights == L
+    assert wiring.no_commands(2).shape == (2, L)
 
 
 def test_network_driver__fixed_time_leaves_the_programs_and_greedy_sees_50_m():

@@ -26,7 +26,7 @@ def alternate(batch: TickBatch):
 
 def leave_light(batch: TickBatch):
     """-1 for every row: SUMO's own program runs, as in the bare runs."""
-    return np.full(len(batch.done), -1)
+    return np.full((len(batch.done), 1), -1)
 
 
 def children() -> set[int]:

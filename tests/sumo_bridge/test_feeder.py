@@ -31,7 +31,7 @@ def test_run_batch__more_seeds_than_workers_and_deterministic(paper):
             np.testing.assert_array_equal(value, other[key], err_msg=key)
     # the phases set at tick k are shown at tick k + 1
     t = first[0].trace
-    np.testing.assert_array_equal(t["phase_shown"][1:], t["phase_set"][:-1])
+    np.testing.assert_array_equal(t["phase"][1:], t["phase_set"][:-1])
     # different seeds give different traffic
     assert not np.array_equal(first[0].trace["idle"], first[1].trace["idle"])
 

@@ -38,12 +38,12 @@ def _replay(scenario, rows, measure_mode):
         batch = pool.start(list(SEEDS))
         k = 0
         while not batch.done.all():
-            masks_ok &= batch.count.shape == (2, 2) and not (batch.valid & batch.done).any()
-            phases = np.full(2, -1, dtype=np.int32)
+            masks_ok &= batch.count.shape == (2, 1, 2) and not (batch.valid & batch.done).any()
+            phases = np.full((2, 1), -1, dtype=np.int32)
             for i, s in enumerate(SEEDS):
                 if batch.valid[i]:
                     recorded[s].append({f: np.copy(getattr(batch, f)[i]) for f in batch._fields})
-                    phases[i] = int(rows[s][k]["phase"]) if k < len(rows[s]) else -1
+                    phases[i, 0] = int(rows[s][k]["phase"]) if k < len(rows[s]) else -1
             batch = pool.tick(phases)
             k += 1
         summaries = pool.summaries()
@@ -72,15 +72,15 @@ def test_replay__published_aif_trace_reproduced(reference_dir, scenario, measure
             "idle_time_EW": ("idle", 1),
         }
         for col, (field, d) in exact.items():
-            assert [float(r[col]) for r in pub] == [float(o[field][d]) for o in ours], col
+            assert [float(r[col]) for r in pub] == [float(o[field][0, d]) for o in ours], col
         for col, d in (("North_CO2", 0), ("East_CO2", 1)):
             # per-vehicle CO2 already differs from the published values by a few ulps (another
             # machine's libm); any summation order reproduces them to ~3e-11 mg/s
-            np.testing.assert_allclose(
-                [float(o["co2"][d]) for o in ours], [float(r[col]) for r in pub], rtol=0, atol=1e-9
-            )
+            ours_co2 = [float(o["co2"][0, d]) for o in ours]
+            pub_co2 = [float(r[col]) for r in pub]
+            np.testing.assert_allclose(ours_co2, pub_co2, rtol=0, atol=1e-9)
         # the phase shown is the one set at the previous tick (setPhase restarts the green)
-        shown = [int(o["phase_shown"]) for o in ours[1:]]
+        shown = [int(o["phase"][0]) for o in ours[1:]]
         assert shown == [int(r["phase"]) for r in pub[:-1]]
         truth = summary.truth
         assert truth["arrived"] == truth["loaded"] == 1859

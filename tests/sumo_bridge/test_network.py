@@ -10,10 +10,10 @@ import msgspec
 import numpy as np
 import pytest
 
-from sumo_bridge import NetTickBatch, SumoPool, load_scenario, run_batch, signal_plans, user_network
+from sumo_bridge import SumoPool, TickBatch, load_scenario, run_batch, signal_plans, user_network
 from sumo_bridge.delay import read_schedule, read_tripinfo, resco_metrics
 from sumo_bridge.floors import bare_runs, echo_runs, relay_runs
-from sumo_bridge.netmeasure import WaitBook
+from sumo_bridge.measure import WaitBook
 from sumo_bridge.netscenario import net_lights
 
 MAPS = ("cologne1", "cologne3", "cologne8", "ingolstadt1", "ingolstadt7", "ingolstadt21",
@@ -34,7 +34,7 @@ def cycling(plans):
     """A policy: light l shows green (tick + l) mod P_l (every light switches every tick)."""
     greens = np.array([len(p.greens) for p in plans])
 
-    def policy(batch: NetTickBatch) -> np.ndarray:
+    def policy(batch: TickBatch) -> np.ndarray:
         return ((batch.tick[:, None] + np.arange(len(plans))) % greens).astype(np.int32)
 
     return policy
@@ -69,7 +69,7 @@ def test_every_map__starts_and_ticks_with_padded_shapes():
             L, N = len(plans), max(len(p.lanes) for p in plans)
             K = max(max(len(p.out_lanes) for p in plans), 1)
             batch = pool.start([1])
-            assert isinstance(batch, NetTickBatch) and batch.valid.all()
+            assert isinstance(batch, TickBatch) and batch.valid.all()
             assert batch.time.tolist() == [sc.simulation.begin] and batch.tick.tolist() == [1]
             assert batch.phase.shape == (1, L) and (batch.phase == 0).all()  # green 0 at begin
             for f in LANE_INT:
@@ -282,5 +282,5 @@ def test_runs__depend_on_the_seed_only_not_on_the_worker_history():
     np.testing.assert_array_equal(again.trace["count"], first.trace["count"])
 
 
-def _keep(batch: NetTickBatch) -> np.ndarray:
+def _keep(batch: TickBatch) -> np.ndarray:
     return np.full(batch.phase.shape, -1, np.int32)

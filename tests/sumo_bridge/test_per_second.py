@@ -12,7 +12,7 @@ def _run(paper, per_second):
         while not batch.done.all():
             if batch.valid[0]:
                 ticks.append((float(batch.idle[0].sum()), float(batch.co2[0].sum())))
-            batch = pool.tick(np.array([-1], np.int32))
+            batch = pool.tick(np.array([[-1]], np.int32))
         (summary,) = pool.summaries()
     return np.array(ticks), summary.truth
 

@@ -43,25 +43,27 @@ def test_pool__shapes_dtypes_and_truncation(paper):
     with SumoPool(paper, workers=2, max_ticks=3) as pool:
         batch = pool.start([1, 2])
         assert isinstance(batch, TickBatch)
-        assert batch.count.shape == batch.idle.shape == (2, 2) and batch.time.shape == (2,)
+        # one light, its lanes the two directions
+        assert batch.count.shape == batch.idle.shape == (2, 1, 2) and batch.time.shape == (2,)
         assert batch.count.dtype == np.int32 and batch.idle.dtype == np.float64
         assert batch.done.dtype == bool and batch.tick.dtype == np.int32
         assert batch.valid.all() and not batch.done.any()
         assert batch.time.tolist() == [10.0, 10.0] and batch.tick.tolist() == [1, 1]
-        assert batch.phase_shown.tolist() == [2, 2]  # initial light: EW green
+        assert batch.phase.tolist() == [[2], [2]]  # initial light: EW green
         assert (batch.heavy >= batch.bus).all() and (batch.count >= batch.heavy).all()
-        with pytest.raises(ValueError, match="phases"):
-            pool.tick(np.zeros(3, np.int32))
-        with pytest.raises(ValueError, match="phases"):
-            pool.tick(np.zeros(2, np.float64))
-        with pytest.raises(ValueError, match=r"phases\[1\]: expected -1 or a phase index below 4"):
-            pool.tick(np.array([0, 4], np.int32))
+        with pytest.raises(ValueError, match="actions"):
+            pool.tick(np.zeros((3, 1), np.int32))
+        with pytest.raises(ValueError, match="actions"):
+            pool.tick(np.zeros((2, 1), np.float64))
+        bad = r"actions\[1, 0\]: expected -1 or a phase index below 4"
+        with pytest.raises(ValueError, match=bad):
+            pool.tick(np.array([[0], [4]], np.int32))
         with pytest.raises(RuntimeError, match="still live"):
             pool.start([3])
         for _ in range(2):
-            batch = pool.tick(np.array([0, -1], np.int32))
+            batch = pool.tick(np.array([[0], [-1]], np.int32))
         assert batch.time.tolist() == [30.0, 30.0]
-        batch = pool.tick(np.array([0, -1], np.int32))
+        batch = pool.tick(np.array([[0], [-1]], np.int32))
         assert batch.done.all() and not batch.valid.any()
         assert batch.time.tolist() == [30.0, 30.0]  # last values kept in done rows
         summaries = pool.summaries()
@@ -80,7 +82,7 @@ def test_pool__max_time_cuts_the_run(paper):
         while not batch.done.all():
             n += int(batch.valid[0])
             last = float(batch.time[0])
-            batch = pool.tick(np.array([-1], np.int32))
+            batch = pool.tick(np.array([[-1]], np.int32))
         (summary,) = pool.summaries()
     assert n == summary.n_ticks == 10 and last == 100.0 and summary.truncated
 
@@ -94,10 +96,10 @@ def test_launch__refuses_a_running_row_and_streams_the_new_run(paper):
             pool.launch(1, 1)
         pool.launch(1, 2)  # the padding row
         assert not batch.done[0] and batch.valid[0]
-        batch = pool.tick(np.array([-1, -1], np.int32), min_ready=2)
+        batch = pool.tick(np.array([[-1], [-1]], np.int32), min_ready=2)
         assert batch.valid.all() and list(batch.tick) == [2, 1]  # row 1's first tick arrives
         while not pool.all_done:
-            batch = pool.tick(np.array([-1, -1], np.int32), min_ready=1)
+            batch = pool.tick(np.array([[-1], [-1]], np.int32), min_ready=1)
         assert pool.result(0).n_ticks == 4 and pool.result(1).n_ticks == 4
         assert [s.seed for s in pool.summaries()] == [1, 2]
 
@@ -193,7 +195,7 @@ with SumoPool(load_scenario("paper"), workers=2) as pool:
     print(" ".join(str(p) for p in pool.worker_pids()), pool.out_root, flush=True)
     while not batch.done.all():
         time.sleep(0.05)
-        batch = pool.tick(np.full(2, -1, np.int32))
+        batch = pool.tick(np.full((2, 1), -1, np.int32))
 """
 
 

@@ -3,9 +3,8 @@
 import jax
 import numpy as np
 
-from traffic_control.lane_sensor import observe_lanes
 from traffic_control.network import LaneObs
-from traffic_control.sensor import SensorConfig
+from traffic_control.sensor import SensorConfig, observe_lanes
 
 KEY = jax.random.key(3)
 
