@@ -38,7 +38,7 @@ from closedloop.protocol import RESULTS_DIR
 from sumo_bridge import SumoPool, action_phases, load_scenario
 from traffic_control import dqn, registry
 from traffic_control.controller import Controller
-from traffic_control.sensor import SensorConfig, observe, observe_lanes, tick_keys
+from traffic_control.sensor import SensorConfig, observe, tick_keys
 from traffic_control.types import Measurement
 
 
