@@ -1,7 +1,9 @@
 """Shared by the bridge tests that start worker processes: the paper scenario, two policies
-(switch every third tick; leave SUMO's program running), and the check that no worker process
-outlives a test."""
+(switch every third tick; leave SUMO's program running), the session's pools, and the check that
+no worker process outlives a test (the session pools' workers aside)."""
 
+import contextlib
+import inspect
 import multiprocessing
 import os
 from pathlib import Path
@@ -9,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sumo_bridge import TickBatch, action_phases, load_scenario
+from sumo_bridge import SumoPool, TickBatch, action_phases, load_scenario
 
 PAPER = load_scenario("paper")
 
@@ -47,11 +49,65 @@ def children() -> set[int]:
     return out
 
 
+# The settings a pool takes besides its scenario and workers, and their defaults; set on the
+# session pool at each use (the rest, spin_s and cache_dir, are the defaults').
+_SETTINGS = {
+    name: p.default
+    for name, p in inspect.signature(SumoPool).parameters.items()
+    if p.kind is p.KEYWORD_ONLY or name == "timeout_s"
+    if name not in ("spin_s", "cache_dir")
+}
+_POOLS: dict[int, SumoPool] = {}  # by number of workers
+
+
+def _session_workers() -> set[int]:
+    return {pid for pool in _POOLS.values() for pid in pool.worker_pids() if pid is not None}
+
+
+@pytest.fixture(scope="session")
+def _session_pools():
+    yield _POOLS
+    for pool in _POOLS.values():
+        pool.close()
+    _POOLS.clear()
+
+
+@pytest.fixture
+def shared_pool(_session_pools):
+    """`shared_pool(scenario, workers, **settings)`: a context like `SumoPool(scenario, workers,
+    **settings)` on the session's pool of that many workers, which it leaves open. For the tests
+    that neither break nor count its workers nor read its errors of earlier tests: each run is a
+    fresh child of its worker, so a seed gives the same run whatever the pool ran before. A pool
+    left with live runs is replaced at its next use."""
+
+    @contextlib.contextmanager
+    def use(scenario, workers=2, **settings):
+        unknown = set(settings) - set(_SETTINGS)
+        if unknown:
+            raise TypeError(f"shared_pool: not a pool setting: {sorted(unknown)}")
+        pool = _session_pools.get(workers)
+        if pool is not None:
+            try:
+                pool.set_scenario(scenario)
+            except RuntimeError:  # runs left live by the last test
+                pool.close()
+                pool = None
+        if pool is None:
+            pool = _session_pools[workers] = SumoPool(scenario, workers)
+        for name, default in _SETTINGS.items():
+            assert hasattr(pool, name), f"shared_pool: SumoPool has no attribute {name!r}"
+            setattr(pool, name, settings.get(name, default))
+        pool.timeout_s = float(pool.timeout_s)
+        pool.errors.clear()
+        yield pool
+
+    return use
+
+
 @pytest.fixture
 def no_orphans():
-    before = children()
+    before = children() | _session_workers()
     yield
-    assert multiprocessing.active_children() == [] or all(
-        not p.is_alive() for p in multiprocessing.active_children()
-    )
-    assert children() - before == set()
+    shared = _session_workers()
+    assert all(not p.is_alive() or p.pid in shared for p in multiprocessing.active_children())
+    assert children() - before - shared == set()

@@ -14,8 +14,8 @@ def _trace_of(results, seed):
     return next(r for r in results if r.seed == seed).trace
 
 
-def test_run_batch__more_seeds_than_workers_and_deterministic(paper):
-    with SumoPool(paper, workers=2, max_ticks=30) as pool:
+def test_run_batch__more_seeds_than_workers_and_deterministic(shared_pool, paper):
+    with shared_pool(paper, workers=2, max_ticks=30) as pool:
         first = run_batch(paper, [3, 4, 5], _alternate, pool=pool)
         pids = set(pool.worker_pids())
         # fresh processes, other rows, streaming: rows answer out of step, seed 3 refills a row
@@ -36,7 +36,7 @@ def test_run_batch__more_seeds_than_workers_and_deterministic(paper):
     assert not np.array_equal(first[0].trace["idle"], first[1].trace["idle"])
 
 
-def test_run_batch__trace_is_the_ticks_the_policy_saw(paper):
+def test_run_batch__trace_is_the_ticks_the_policy_saw(shared_pool, paper):
     # the trace is decoded from the packed records in one call; it must equal, field by field
     # and dtype by dtype, the rows of the batches the policy was given
     seen: list[dict] = []
@@ -46,7 +46,7 @@ def test_run_batch__trace_is_the_ticks_the_policy_saw(paper):
             seen.append({f: np.copy(getattr(batch, f)[r]) for f in batch._fields})
         return _alternate(batch)
 
-    with SumoPool(paper, workers=1, max_ticks=15) as pool:
+    with shared_pool(paper, workers=1, max_ticks=15) as pool:
         trace = run_batch(paper, [3], policy, pool=pool)[0].trace
     assert len(seen) == len(trace["time"]) == 15
     for f in seen[0]:

@@ -10,7 +10,7 @@ import msgspec
 import numpy as np
 import pytest
 
-from sumo_bridge import SumoPool, TickBatch, load_scenario, run_batch, signal_plans, user_network
+from sumo_bridge import TickBatch, load_scenario, run_batch, signal_plans, user_network
 from sumo_bridge.delay import read_schedule, read_tripinfo, resco_metrics
 from sumo_bridge.floors import bare_runs, echo_runs, relay_runs
 from sumo_bridge.measure import WaitBook
@@ -59,8 +59,8 @@ def _tls_states(tmp_path, tls_ids):
     return ("--additional-files", str(add)), read
 
 
-def test_every_map__starts_and_ticks_with_padded_shapes():
-    with SumoPool(short("cologne1", 30), workers=1, max_ticks=3) as pool:
+def test_every_map__starts_and_ticks_with_padded_shapes(shared_pool):
+    with shared_pool(short("cologne1", 30), workers=1, max_ticks=3) as pool:
         for name in MAPS:
             sc = short(name, 30)
             pool.set_scenario(sc)
@@ -95,13 +95,15 @@ def test_every_map__starts_and_ticks_with_padded_shapes():
             assert set(summary.lights) == {p.tls_id for p in plans}
 
 
-def test_yellow__shown_for_y_seconds_then_the_green_and_a_direct_switch_waits(tmp_path):
+def test_yellow__shown_for_y_seconds_then_the_green_and_a_direct_switch_waits(
+    shared_pool, tmp_path
+):
     sc = load_scenario("resco/cologne1")
     (plan,) = signal_plans(sc)
     options, read = _tls_states(tmp_path, [plan.tls_id])
     sc = short(sc, 40, sumo_options=options)
     begin = sc.simulation.begin
-    with SumoPool(sc, workers=1) as pool:
+    with shared_pool(sc, workers=1) as pool:
         batch = pool.start([1])
         for action in (2, 2, 1, 0):
             batch = pool.tick(np.array([[action]], np.int32))
@@ -121,7 +123,7 @@ def test_yellow__shown_for_y_seconds_then_the_green_and_a_direct_switch_waits(tm
     assert [shown[begin + t] for t in range(40)] == expected
 
 
-def test_uncontrolled_light__keeps_its_own_program(tmp_path, resco_dir):
+def test_uncontrolled_light__keeps_its_own_program(shared_pool, tmp_path, resco_dir):
     lights = net_lights(str(resco_dir / "cologne3" / "cologne3.net.xml"))
     options, read = _tls_states(tmp_path, sorted(lights))
     protocol = tmp_path / "protocol.toml"
@@ -133,7 +135,7 @@ def test_uncontrolled_light__keeps_its_own_program(tmp_path, resco_dir):
     d = resco_dir / "cologne3"
     sc = user_network(d / "cologne3.net.xml", d / "cologne3.rou.xml", protocol)
     (plan,) = signal_plans(sc)
-    with SumoPool(sc, workers=1) as pool:
+    with shared_pool(sc, workers=1) as pool:
         run_batch(sc, [1], cycling(pool.plans), pool=pool)
     states = read()
     assert {s for _, s in states["360082"]} <= set(plan.program)
@@ -167,9 +169,9 @@ def test_wait_book__resco_paper_code_by_hand():
     assert book.W == {"v1": 13.0}
 
 
-def test_summary__resco_metrics_equal_sumo_bridge_delay_on_the_same_tripinfo():
+def test_summary__resco_metrics_equal_sumo_bridge_delay_on_the_same_tripinfo(shared_pool):
     sc = short("cologne1", 300)
-    with SumoPool(sc, workers=1, keep_outputs=True) as pool:
+    with shared_pool(sc, workers=1, keep_outputs=True) as pool:
         (result,) = run_batch(sc, [3], cycling(pool.plans), pool=pool)
         summary = result.summary
         trips = read_tripinfo(os.path.join(summary.events["outputs"], "tripinfo.xml"))
@@ -189,9 +191,9 @@ def test_summary__resco_metrics_equal_sumo_bridge_delay_on_the_same_tripinfo():
     np.testing.assert_array_equal(trace["phase_set"][:-1, 0], trace["phase"][1:, 0])
 
 
-def test_streaming_and_launch__the_same_runs_as_lockstep():
+def test_streaming_and_launch__the_same_runs_as_lockstep(shared_pool):
     sc = short("cologne8", 100)
-    with SumoPool(sc, workers=2) as pool:
+    with shared_pool(sc, workers=2) as pool:
         policy = cycling(pool.plans)
         lockstep = run_batch(sc, [1, 2, 3], policy, pool=pool)
         streamed = run_batch(sc, [1, 2, 3], policy, pool=pool, min_ready=1)
@@ -203,9 +205,9 @@ def test_streaming_and_launch__the_same_runs_as_lockstep():
     assert lockstep[0].trace["count"].shape == (11, 8, 6)
 
 
-def test_supervision__a_raise_is_replayed_with_the_greens_sent():
+def test_supervision__a_raise_is_replayed_with_the_greens_sent(shared_pool):
     sc = short("cologne1", 100)
-    with SumoPool(sc, workers=1) as pool:
+    with shared_pool(sc, workers=1) as pool:
         policy = cycling(pool.plans)
         (clean,) = run_batch(sc, [5], policy, pool=pool)
         (retried,) = run_batch(sc, [5], policy, pool=pool, faults={0: ("raise", 4, 1)})
@@ -215,9 +217,9 @@ def test_supervision__a_raise_is_replayed_with_the_greens_sent():
         np.testing.assert_array_equal(value, retried.trace[key], err_msg=key)
 
 
-def test_program_policy__the_floors_run_the_same_traffic():
+def test_program_policy__the_floors_run_the_same_traffic(shared_pool):
     sc = short("cologne8", 300)
-    with SumoPool(sc, workers=2) as pool:
+    with shared_pool(sc, workers=2) as pool:
         bare = bare_runs(pool, [1, 2])
         relayed, beats = relay_runs(pool, [1, 2])
         echoed, records = echo_runs(pool, [1, 2])
@@ -231,14 +233,14 @@ def test_program_policy__the_floors_run_the_same_traffic():
     assert runs[0].summary.truth["switches"] > 0  # the programs cycle
 
 
-def test_disturbances__weather_window_and_accident_on_the_busiest_approach():
+def test_disturbances__weather_window_and_accident_on_the_busiest_approach(shared_pool):
     sc = short("cologne8", 300)
     d = msgspec.structs.replace(
         load_scenario("resco/cologne8", "S4").disturbances,
         weather_start=100.0, weather_end=200.0, accident_arm_time=60.0, accident_duration_s=100.0,
     )  # fmt: skip
     sc = msgspec.structs.replace(sc, disturbances=d)
-    with SumoPool(sc, workers=1) as pool:
+    with shared_pool(sc, workers=1) as pool:
         (result,) = run_batch(sc, [1], cycling(pool.plans), pool=pool)
     t = result.trace["time"] - sc.simulation.begin
     np.testing.assert_array_equal(result.trace["weather"], (t >= 100) & (t < 200))
@@ -247,9 +249,9 @@ def test_disturbances__weather_window_and_accident_on_the_busiest_approach():
     assert 25260 <= ev["accident_stop_time"] < ev["accident_end_time"] <= 25500
 
 
-def test_pool__network_options_and_actions_are_checked(paper):
+def test_pool__network_options_and_actions_are_checked(shared_pool, paper):
     sc = short("cologne1", 30)
-    with SumoPool(sc, workers=1) as pool:
+    with shared_pool(sc, workers=1) as pool:
         with pytest.raises(ValueError, match="initial_phase and initial_duration"):
             pool.start([1], initial_phase=0)
         with pytest.raises(ValueError, match="light_policy: expected one of"):
@@ -261,18 +263,18 @@ def test_pool__network_options_and_actions_are_checked(paper):
             pool.tick(np.zeros(1, np.int32))
         with pytest.raises(ValueError, match=r"actions\[0, 0\]: expected -1 or a green below 4"):
             pool.tick(np.array([[4]], np.int32))
-    with SumoPool(paper, workers=1) as pool:
+    with shared_pool(paper, workers=1) as pool:
         assert pool.plans is None
         with pytest.raises(ValueError, match="options of a network scenario"):
             pool.start([1], detection_m=50.0)
 
 
-def test_runs__depend_on_the_seed_only_not_on_the_worker_history():
+def test_runs__depend_on_the_seed_only_not_on_the_worker_history(shared_pool):
     # in one process libsumo can repeat a seed differently after other runs (this sequence does
     # on cologne1); each run has a fresh child of its worker, so a seed gives one run whatever
     # the worker ran before
     sc = load_scenario("resco/cologne1")
-    with SumoPool(sc, workers=1) as pool:
+    with shared_pool(sc, workers=1) as pool:
         bare_runs(pool, [1])
         first = run_batch(sc, [1], _keep, pool=pool, light_policy="program")[0]
         relay_runs(pool, [1])

@@ -3,11 +3,9 @@ interval, SPEC 8), summed into the run's truth; the per-tick records stay the sa
 
 import numpy as np
 
-from sumo_bridge import SumoPool
 
-
-def _run(paper, per_second):
-    with SumoPool(paper, workers=1, max_time=300.0, per_second=per_second) as pool:
+def _run(shared_pool, paper, per_second):
+    with shared_pool(paper, workers=1, max_time=300.0, per_second=per_second) as pool:
         batch, ticks = pool.start([3]), []
         while not batch.done.all():
             if batch.valid[0]:
@@ -17,9 +15,9 @@ def _run(paper, per_second):
     return np.array(ticks), summary.truth
 
 
-def test_per_second__sums_every_step_and_leaves_the_ticks_alone(paper):
-    ticks, truth = _run(paper, True)
-    plain_ticks, plain = _run(paper, False)
+def test_per_second__sums_every_step_and_leaves_the_ticks_alone(shared_pool, paper):
+    ticks, truth = _run(shared_pool, paper, True)
+    plain_ticks, plain = _run(shared_pool, paper, False)
     np.testing.assert_array_equal(ticks, plain_ticks)  # sampling does not touch the simulation
     assert "idle_1s" not in plain
     assert truth["seconds_sampled"] == 300.0

@@ -39,8 +39,8 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
-def test_pool__shapes_dtypes_and_truncation(paper):
-    with SumoPool(paper, workers=2, max_ticks=3) as pool:
+def test_pool__shapes_dtypes_and_truncation(shared_pool, paper):
+    with shared_pool(paper, workers=2, max_ticks=3) as pool:
         batch = pool.start([1, 2])
         assert isinstance(batch, TickBatch)
         # one light, its lanes the two directions
@@ -76,8 +76,8 @@ def test_pool__shapes_dtypes_and_truncation(paper):
             pool.start([4, 4])
 
 
-def test_pool__max_time_cuts_the_run(paper):
-    with SumoPool(paper, workers=1, max_time=100.0) as pool:
+def test_pool__max_time_cuts_the_run(shared_pool, paper):
+    with shared_pool(paper, workers=1, max_time=100.0) as pool:
         batch, n = pool.start([1]), 0
         while not batch.done.all():
             n += int(batch.valid[0])
@@ -87,8 +87,8 @@ def test_pool__max_time_cuts_the_run(paper):
     assert n == summary.n_ticks == 10 and last == 100.0 and summary.truncated
 
 
-def test_launch__refuses_a_running_row_and_streams_the_new_run(paper):
-    with SumoPool(paper, workers=2, max_ticks=4) as pool:
+def test_launch__refuses_a_running_row_and_streams_the_new_run(shared_pool, paper):
+    with shared_pool(paper, workers=2, max_ticks=4) as pool:
         batch = pool.start([1], batch_size=2)
         with pytest.raises(RuntimeError, match=r"row 0 .*still running"):
             pool.launch(0, 2)
@@ -133,8 +133,8 @@ def test_pool__crash_twice_records_failure_and_others_finish(paper):
     assert len(errors) == 2
 
 
-def test_pool__streaming_hang_is_detected_while_the_other_row_goes_on(paper):
-    with SumoPool(paper, workers=2, max_ticks=12) as clean_pool:
+def test_pool__streaming_hang_is_detected_while_the_other_row_goes_on(shared_pool, paper):
+    with shared_pool(paper, workers=2, max_ticks=12) as clean_pool:
         clean = run_batch(paper, [3, 4], _alternate, pool=clean_pool)
     with SumoPool(paper, workers=2, timeout_s=2.0, max_ticks=12) as pool:
         hung = run_batch(
@@ -233,9 +233,9 @@ def test_pool__driver_interrupted_or_killed_leaves_no_workers(sig):
         proc.stderr.close()
 
 
-def test_pool__s4_weather_window_and_accident(paper):
+def test_pool__s4_weather_window_and_accident(shared_pool, paper):
     s4 = load_scenario("paper", "S4")
-    with SumoPool(s4, workers=1, max_ticks=240) as pool:
+    with shared_pool(s4, workers=1, max_ticks=240) as pool:
         (result,) = run_batch(s4, [1], _alternate, pool=pool)
     t, weather = result.trace["time"], result.trace["weather"]
     np.testing.assert_array_equal(weather, (t >= 1500) & (t < 2000))
@@ -248,7 +248,7 @@ def test_pool__s4_weather_window_and_accident(paper):
     assert ev["accident_position"] >= 189.6 - 10 - 1e-9
     # S3 (no accident) on the same seed: no events, same traffic before the accident
     s3 = load_scenario("paper", "S3")
-    with SumoPool(s3, workers=1, max_ticks=240) as pool:
+    with shared_pool(s3, workers=1, max_ticks=240) as pool:
         (plain,) = run_batch(s3, [1], _alternate, pool=pool)
     assert plain.summary.events == {}
     before = t < ev["accident_stop_time"]
