@@ -1,10 +1,12 @@
 # Quickstart: `make sweep` runs the main job, `make test` passes the tests. Each installs what it needs.
+# `make test-fast` is the edit-test loop: the suite without real SUMO pools, command subprocesses
+# and long replays (markers tests/conftest.py applies by what a test uses).
 PY ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install test sweep lint bench clean
+.PHONY: install test test-fast sweep lint bench clean
 
 install: $(STAMP)
 
@@ -15,9 +17,18 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q -e '.[traffic,dev,bench,ray]'
 	touch $(STAMP)
 
+# pytest-xdist workers (0: in this process); a file's tests stay in one worker, so its module
+# fixtures are built once.
+TEST_WORKERS ?= 2
+PYTEST := $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
+FAST_TIER := not sumo and not subprocess and not slow
+
 test: install
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q
+	$(PYTEST)
+
+test-fast: install
+	$(PYTEST) -m "$(FAST_TIER)" --hypothesis-profile=fast
 
 sweep: install
 	$(BIN)/python -m benchmarks.sweep $(SWEEP_ARGS)
