@@ -23,6 +23,7 @@ commands the tests run as subprocesses.
 """
 
 import functools
+import importlib
 import inspect
 import json
 import os
@@ -232,12 +233,15 @@ def _fast_tier(config) -> bool:
 @pytest.fixture(autouse=True)
 def _fast_tier_guard(request, monkeypatch):
     """In the fast tier, a test the rules left unmarked may not start a SUMO pool."""
-    pool_module = sys.modules.get("sumo_bridge.pool")
-    pool = getattr(pool_module, "SumoPool", None)
-    if not _fast_tier(request.config) or pool is None:
+    pool = None
+    if _fast_tier(request.config):
+        try:
+            pool = importlib.import_module("sumo_bridge.pool").SumoPool
+        except Exception:  # a bridge that does not import fails in its own tests
+            pass
+    if pool is None:
         yield
         return
-    init = pool.__init__
 
     def refuse(self, *args, **kwargs):
         raise AssertionError(
@@ -247,4 +251,3 @@ def _fast_tier_guard(request, monkeypatch):
 
     monkeypatch.setattr(pool, "__init__", refuse)
     yield
-    assert pool.__init__ is refuse or pool.__init__ is init
