@@ -20,6 +20,10 @@ Public API:
     action_phases(scenario, actions, set_mask=None) -> (B, 1) the junction's SUMO phase codes
 """
 
+from sumo_bridge.extra import require_extra
+
+require_extra("sumo_bridge", ("libsumo", "sumolib", "msgspec"))
+
 from sumo_bridge.config import ConfigError
 from sumo_bridge.feeder import RowFeeder, RunResult, run_batch
 from sumo_bridge.generate import SumoFiles, build_scenario, sumo_version

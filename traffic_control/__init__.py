@@ -10,6 +10,10 @@ Public API (controllers are built by name through `traffic_control.registry.make
   recorded observations through any controller; `fit`: the likelihood from labelled ticks.
 """
 
+from sumo_bridge.extra import require_extra
+
+require_extra("traffic_control", ("msgspec", "flax", "optax", "tomli_w"))
+
 from traffic_control.controller import Controller, EmptyTrace
 from traffic_control.model import ModelSpec, TrafficModel, model_from_dict
 from traffic_control.replay import replay
