@@ -6,8 +6,9 @@
 Training (closedloop.training.train): episodes e..e+W-1 run in lockstep in W SUMO workers and
 share one replay buffer; episode e uses seed 42000 + e and the scenario's disturbances and is cut
 at t = 4000 s. Outputs in --out (default results/dqn/S{N}): `state.ckpt` (resumable: re-running
-the same command continues from it), `policy.ckpt`, `curve.csv`, `curve.png`. `--ship` copies the
-finished policy and curve to checkpoints/dqn/dqn_S{N}.* (what the sweep loads).
+the same command continues from it; Ctrl-C or SIGTERM keeps the last one), `policy.ckpt`,
+`curve.csv`, `curve.png`. `--ship` copies the finished policy and curve to
+checkpoints/dqn/dqn_S{N}.* (what the sweep loads).
 
 Evaluation (closedloop.training.evaluate): the greedy policy and the rule-based controller on
 seeds 1..K; prints their mean cumulative idle and switches as one JSON line.
@@ -57,22 +58,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(json.dumps({k: v for k, v in report.items() if k not in ("dqn", "rule_based")}))
         return 0
     out = args.out or training.default_out(scenario)
-    result = training.train(scenario, episodes=args.episodes, workers=args.workers, out=out,
-                            cfg=cfg, protocol=protocol, max_ticks=args.max_ticks,
-                            progress=not args.no_progress)  # fmt: skip
-    per_episode = result.session_s / max(result.episodes_run, 1)
-    print(
-        f"{scenario}: {len(result.curve)} episodes, {result.episodes_run} this session in "
-        f"{result.session_s:.1f} s ({per_episode:.2f} s/episode, W={args.workers}); "
-        f"total wall {result.wall_s:.1f} s; outputs in {out}"
-    )
-    if args.ship:
-        try:
-            target = training.ship(out, scenario)
-        except FileNotFoundError as err:
-            raise SystemExit(f"--ship: {err}") from None
-        print(f"shipped {target} (+ .csv, .png)")
-    return 0
+
+    def train() -> training.TrainResult:
+        return training.train(scenario, episodes=args.episodes, workers=args.workers, out=out,
+                              cfg=cfg, protocol=protocol, max_ticks=args.max_ticks,
+                              progress=not args.no_progress)  # fmt: skip
+
+    ship = (lambda: training.ship(out, scenario)) if args.ship else None
+    return training.train_command("train_dqn", scenario, out, train, ship, ".csv, .png",
+                                  workers=args.workers)  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 
     python -m benchmarks.train_idqn --map M [--episodes E] [--workers W] [--out DIR] [--ship]
 
-closedloop.net_training.train: episodes e..e+W-1 run in lockstep in W SUMO workers on
+closedloop.training.train_network: episodes e..e+W-1 run in lockstep in W SUMO workers on
 configs/scenarios/resco/<M>.toml, S0 (RESCO's clean detectors), and share one replay buffer;
 episode e uses seed 42000 + e and lasts RESCO's hour (360 decisions). Hyperparameters and the
 episodes per map are in configs/models/idqn.toml. Outputs in --out (default results/idqn/<M>):
@@ -14,12 +14,10 @@ curve to checkpoints/idqn/<M>.ckpt and <M>_curve.csv/png (what the sweep's "idqn
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from closedloop import net_training
-from closedloop.interrupt import terminate_as_interrupt
+from closedloop import training
 from traffic_control.idqn import DEFAULT_CONFIG, load_config
 
 
@@ -44,37 +42,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     cfg, protocol = load_config(args.config)
     if args.checkpoint_every is not None:
         protocol = protocol.replace(checkpoint_every=args.checkpoint_every)
-    out = args.out or net_training.default_out(args.map)
-    try:
-        with terminate_as_interrupt():
-            result = net_training.train(
-                args.map, episodes=args.episodes, workers=args.workers, out=out, cfg=cfg,
-                protocol=protocol, max_decisions=args.max_decisions,
-                progress=not args.no_progress,
-            )  # fmt: skip
-    except KeyboardInterrupt:
-        state = out / "state.ckpt"
-        kept = (
-            f"{state} keeps the last checkpoint"
-            if state.exists()
-            else "no checkpoint yet (a rerun starts over)"
-        )
-        print(f"\ntrain_idqn: interrupted; {kept}; rerun the same command to resume",
-              file=sys.stderr)  # fmt: skip
-        return 130
-    per_episode = result.session_s / max(result.episodes_run, 1)
-    print(
-        f"{args.map}: {len(result.curve)} episodes, {result.episodes_run} this session in "
-        f"{result.session_s:.1f} s ({per_episode:.2f} s/episode); total wall "
-        f"{result.wall_s:.1f} s; outputs in {out}"
-    )
-    if args.ship:
-        try:
-            target = net_training.ship(out, args.map)
-        except FileNotFoundError as err:
-            raise SystemExit(f"--ship: {err}") from None
-        print(f"shipped {target} (+ {args.map}_curve.csv, .png)")
-    return 0
+    out = args.out or training.network_out(args.map)
+
+    def train() -> training.TrainResult:
+        return training.train_network(
+            args.map, episodes=args.episodes, workers=args.workers, out=out, cfg=cfg,
+            protocol=protocol, max_decisions=args.max_decisions, progress=not args.no_progress,
+        )  # fmt: skip
+
+    ship = (lambda: training.ship_network(out, args.map)) if args.ship else None
+    return training.train_command("train_idqn", args.map, out, train, ship,
+                                  f"{args.map}_curve.csv, .png")  # fmt: skip
 
 
 if __name__ == "__main__":

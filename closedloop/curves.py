@@ -1,4 +1,5 @@
-"""DQN learning curves: one row per training episode, as CSV and as a three-panel PNG."""
+"""Learning curves of the Q-learners: one row per training episode, as CSV and as a three-panel
+PNG."""
 
 from __future__ import annotations
 
@@ -15,12 +16,16 @@ from closedloop.files import atomic_write
 CURVE_FIELDS = (
     "episode", "seed", "epsilon", "reward", "cum_idle", "n_ticks", "loss", "updates", "wall_s",
 )  # fmt: skip
+# A network's curve adds RESCO's mean delay per vehicle (traffic_control.idqn)
+NETWORK_CURVE_FIELDS = (*CURVE_FIELDS[:4], "delay_mean", *CURVE_FIELDS[4:])
 
 
-def write_curve_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
-    """The curve as CSV (header CURVE_FIELDS), written atomically."""
+def write_curve_csv(
+    path: Path, rows: Sequence[dict[str, Any]], fields: Sequence[str] = CURVE_FIELDS
+) -> None:
+    """The curve as CSV (header `fields`), written atomically."""
     text = io.StringIO(newline="")
-    writer = csv.DictWriter(text, fieldnames=CURVE_FIELDS)
+    writer = csv.DictWriter(text, fieldnames=fields)
     writer.writeheader()
     writer.writerows(rows)
     atomic_write(path, text.getvalue())

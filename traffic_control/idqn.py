@@ -44,7 +44,7 @@ from sumo_bridge.config import ConfigError, decode, read_toml
 from sumo_bridge.resources import config_dir
 from traffic_control import dqn
 from traffic_control.controller import Controller
-from traffic_control.dqn.replay import ReplayBuffer, Transition
+from traffic_control.dqn.replay import Transition
 from traffic_control.network import LaneObs, PhasePlan, first_best
 
 Array = jax.Array
@@ -106,7 +106,7 @@ class IDQNConfig(_Fields, frozen=True):
 
 
 class TrainingProtocol(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
-    """The `[training]` table of closedloop.net_training."""
+    """The `[training]` table of closedloop.training.train_network."""
 
     scenario: Annotated[int, msgspec.Meta(ge=0, le=4)] = 0  # S0: RESCO's clean detectors
     seed_base: int = 42000  # episode e uses SUMO seed seed_base + e (not an evaluation seed)
@@ -288,32 +288,16 @@ def optimizer(cfg: IDQNConfig) -> optax.GradientTransformation:
 
 
 def train_init(key: Array, cfg: IDQNConfig, layout: Layout) -> dqn.TrainState:
-    params = network_init(key, cfg, layout)
-    return dqn.TrainState(
-        params=params,
-        target_params=jax.tree.map(jnp.copy, params),
-        opt_state=optimizer(cfg).init(params),
-        updates=jnp.zeros((), jnp.int32),
-    )
+    return dqn.train_state(network_init(key, cfg, layout), optimizer(cfg))
 
 
-class Learner(NamedTuple):
-    train: dqn.TrainState
-    buffer: ReplayBuffer
-    prev_obs: Array  # (W, L, O) vectors seen at the previous tick
-    prev_action: Array  # (W, L) int32
-    has_prev: Array  # (W,) bool
+Learner = dqn.LearnerState  # prev_obs (W, L, O), prev_action (W, L)
 
 
 def learner_init(key: Array, cfg: IDQNConfig, layout: Layout, n_sims: int) -> Learner:
     capacity = cfg.scaled(layout.lights)[0]
-    return Learner(
-        train=train_init(key, cfg, layout),
-        buffer=dqn.buffer_init(capacity, layout.obs_dim),
-        prev_obs=jnp.zeros((n_sims, layout.lights, layout.obs_dim), jnp.float32),
-        prev_action=jnp.zeros((n_sims, layout.lights), jnp.int32),
-        has_prev=jnp.zeros((n_sims,), bool),
-    )
+    buffer = dqn.buffer_init(capacity, layout.obs_dim)
+    return dqn.learner_state(train_init(key, cfg, layout), buffer, (n_sims, layout.lights))
 
 
 def update(
@@ -330,12 +314,6 @@ def update(
     return dqn.apply_update(loss_fn, optimizer(cfg), cfg.target_sync, state, batch)
 
 
-class TickOut(NamedTuple):
-    actions: Array  # (W, L) int32
-    n_updates: Array  # ()
-    loss: Array  # () mean over this tick's updates
-
-
 def train_tick(
     cfg: IDQNConfig,
     layout: Layout,
@@ -346,54 +324,25 @@ def train_tick(
     terminal: Array,  # (W,) bool: this is the episode's last decision
     active: Array,  # (W,) bool: a fresh tick
     eps: Array,  # (W,)
-) -> tuple[Learner, TickOut]:
-    """Store the W x L transitions (s_prev, a_prev, r, s, terminal) of the active simulations that
-    have a previous tick, do one update per such simulation (minibatch 32 L) once the buffer
-    holds the learning start, then pick every light's epsilon-greedy action."""
-    w, lights, o = learner.prev_obs.shape
-    _, batch_size, starts = cfg.scaled(lights)
-    k_update, k_act = jax.random.split(key)
-    stored = active & learner.has_prev
-    tr = Transition(
-        obs=learner.prev_obs.reshape(w * lights, o),
-        action=learner.prev_action.reshape(-1),
-        reward=rewards.astype(jnp.float32).reshape(-1),
-        next_obs=vec.astype(jnp.float32).reshape(w * lights, o),
-        done=jnp.repeat(terminal.astype(jnp.float32), lights),
-    )
-    buf = dqn.buffer_add(learner.buffer, tr, valid=jnp.repeat(stored, lights))
+) -> tuple[Learner, Array, dqn.TickMetrics]:
+    """`dqn.q_learning_tick` on the W x L lights: their transitions (s_prev, a_prev, r, s,
+    terminal) stored, one update per simulation and stored tick (minibatch 32 L) once the buffer
+    holds the learning start, then every light's epsilon-greedy action over its valid greens.
+    Returns (learner, actions (W, L) int32, dqn.TickMetrics)."""
+    _, batch_size, starts = cfg.scaled(layout.lights)
 
-    def one(carry, xs):
-        state, loss_sum, n = carry
-        k, is_active = xs
-        ready = is_active & (buf.size >= starts)
+    def policy(k_act: Array, params: Any, vec: Array, eps: Array) -> Array:
+        w, lights = vec.shape[:2]
+        q = q_values(cfg, layout, params, vec)  # (W, L, P)
+        valid = split_vector(vec, layout)[1]
+        keys = jax.random.split(k_act, w * lights).reshape(w, lights)
+        eps_wl = jnp.broadcast_to(jnp.asarray(eps, jnp.float32)[:, None], (w, lights))
+        return jax.vmap(jax.vmap(act))(keys, q, valid, eps_wl)
 
-        def do(state):
-            new, metrics = update(cfg, layout, state, dqn.buffer_sample(k, buf, batch_size))
-            return new, metrics.loss
-
-        state, loss = jax.lax.cond(ready, do, lambda s: (s, jnp.zeros((), jnp.float32)), state)
-        return (state, loss_sum + loss, n + ready.astype(jnp.int32)), None
-
-    init = (learner.train, jnp.zeros((), jnp.float32), jnp.zeros((), jnp.int32))
-    # one update per stored transition of a simulation, as pfrl updates in `observe` (not at
-    # an episode's first observation)
-    (train, loss_sum, n_updates), _ = jax.lax.scan(
-        one, init, (jax.random.split(k_update, w), stored)
-    )
-    q = q_values(cfg, layout, train.params, vec)  # (W, L, P)
-    valid = split_vector(vec, layout)[1]
-    keys = jax.random.split(k_act, w * lights).reshape(w, lights)
-    eps_wl = jnp.broadcast_to(jnp.asarray(eps, jnp.float32)[:, None], (w, lights))
-    actions = jax.vmap(jax.vmap(act))(keys, q, valid, eps_wl)
-    new = Learner(
-        train=train,
-        buffer=buf,
-        prev_obs=jnp.where(active[:, None, None], vec, learner.prev_obs),
-        prev_action=jnp.where(active[:, None], actions, learner.prev_action),
-        has_prev=(learner.has_prev | active) & ~(active & terminal),
-    )
-    return new, TickOut(actions, n_updates, loss_sum / jnp.maximum(n_updates, 1))
+    return dqn.q_learning_tick(
+        functools.partial(update, cfg, layout), policy, key, learner, vec, rewards, terminal,
+        active, eps, batch_size=batch_size, learning_starts=starts, per_decision=False,
+    )  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------------------

@@ -16,7 +16,7 @@ import jax
 import pytest
 
 from benchmarks import train_idqn
-from closedloop import net_training
+from closedloop import training
 from traffic_control import dqn, idqn
 
 REPO = Path(__file__).resolve().parents[2]
@@ -93,7 +93,7 @@ def test_subprocess__sigterm_then_resume(resco_dir, tmp_path, tiny_config):
 def test_main__ships_to_the_map_names(resco_dir, tmp_path, tiny_config, capsys, monkeypatch):
     out = tmp_path / "out"
     target = tmp_path / "checkpoints" / "cologne1.ckpt"
-    monkeypatch.setattr(net_training, "shipped_policy", lambda name: target)
+    monkeypatch.setattr(training, "shipped_network_policy", lambda name: target)
     argv = ["--map", "cologne1", "--episodes", "2", "--max-decisions", "4", "--out", str(out),
             "--config", str(tiny_config), "--no-progress", "--ship"]  # fmt: skip
     assert train_idqn.main(argv) == 0
@@ -103,8 +103,8 @@ def test_main__ships_to_the_map_names(resco_dir, tmp_path, tiny_config, capsys, 
 
 
 def test_main__ship_before_the_end_is_an_error(tmp_path, tiny_config, monkeypatch):
-    monkeypatch.setattr(net_training, "train",
-                        lambda *a, **kw: net_training.TrainResult(None, [], 0, 0, 0))  # fmt: skip
+    monkeypatch.setattr(training, "train_network",
+                        lambda *a, **kw: training.TrainResult(None, [], 0, 0, 0))  # fmt: skip
     argv = ["--map", "cologne1", "--out", str(tmp_path), "--config", str(tiny_config), "--ship"]
     with pytest.raises(SystemExit, match=r"--ship: .*not finished"):
         train_idqn.main(argv)

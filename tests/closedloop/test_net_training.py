@@ -1,5 +1,6 @@
-"""IDQN training on a network (closedloop.net_training) against real SUMO on cologne1: outputs,
-terminal transitions, an interrupted training resumed to the same weights, run identity."""
+"""IDQN training on a network (closedloop.training.train_network) against real SUMO on cologne1:
+outputs, terminal transitions, an interrupted training resumed to the same weights, run
+identity."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import jax
 import numpy as np
 import pytest
 
-from closedloop import net_training
+from closedloop import training
 from traffic_control import dqn, idqn
 
 TINY = idqn.IDQNConfig(channels=4, hidden=(8,), buffer_capacity=200, batch_size=4,
@@ -21,7 +22,7 @@ DECISIONS = 6  # observations per episode: 5 actions
 def _train(out, **kw):
     args = dict(episodes=4, out=out, cfg=TINY, protocol=PROTOCOL, max_decisions=DECISIONS,
                 progress=False)  # fmt: skip
-    return net_training.train("cologne1", **{**args, **kw})
+    return training.train_network("cologne1", **{**args, **kw})
 
 
 @pytest.fixture(scope="module")
@@ -78,16 +79,16 @@ def test_train__state_of_another_run_is_refused(full, tmp_path):
 def test_ship__copies_policy_and_curve(full, tmp_path, monkeypatch):
     out, _ = full
     target = tmp_path / "idqn" / "cologne1.ckpt"
-    monkeypatch.setattr(net_training, "shipped_policy", lambda name: target)
-    assert net_training.ship(out, "cologne1") == target
+    monkeypatch.setattr(training, "shipped_network_policy", lambda name: target)
+    assert training.ship_network(out, "cologne1") == target
     assert target.read_bytes() == (out / "policy.ckpt").read_bytes()
     assert (tmp_path / "idqn" / "cologne1_curve.csv").read_bytes() == (
         out / "curve.csv"
     ).read_bytes()
     with pytest.raises(FileNotFoundError, match="not finished"):
-        net_training.ship(tmp_path, "cologne1")
+        training.ship_network(tmp_path, "cologne1")
 
 
 def test_map_scenario__unknown_map_names_the_known():
     with pytest.raises(ValueError, match=r"unknown map 'nowhere'; known maps: .*cologne1"):
-        net_training.map_scenario("nowhere", 0)
+        training.map_scenario("nowhere", 0)

@@ -1,5 +1,7 @@
-"""The DQN trainer (closedloop.training) against real SUMO: short truncated runs, outputs, exact
-resumption after an interruption, refusal of another run's checkpoint, evaluation, shipping."""
+"""The trainer (closedloop.training) with the junction's DQN against real SUMO: short truncated
+runs, outputs, exact resumption after an interruption, refusal of another run's checkpoint,
+evaluation, shipping; the entry points' session (train_command). The network's IDQN through the
+same loop is in test_net_training."""
 
 from __future__ import annotations
 
@@ -106,6 +108,39 @@ def test_ship__copies_policy_curve_and_figure(tmp_path, full_run, monkeypatch):
         assert target.with_suffix(suffix).read_bytes() == (out / name).read_bytes()
     with pytest.raises(FileNotFoundError, match="not finished"):
         training.ship(tmp_path, "S2")
+
+
+def test_train_command__prints_the_session_line_then_ships(tmp_path, capsys):
+    result = training.TrainResult(None, [{}] * 3, 12.0, 6.0, 2)
+    shipped = tmp_path / "p.ckpt"
+    assert training.train_command("prog", "S1", tmp_path, lambda: result, lambda: shipped,
+                                  ".csv, .png", workers=2) == 0  # fmt: skip
+    assert capsys.readouterr().out.splitlines() == [
+        f"S1: 3 episodes, 2 this session in 6.0 s (3.00 s/episode, W=2); total wall 12.0 s; "
+        f"outputs in {tmp_path}",
+        f"shipped {shipped} (+ .csv, .png)",
+    ]
+
+
+def test_train_command__ship_before_the_end_is_an_error(tmp_path):
+    unfinished = training.TrainResult(None, [], 0, 0, 0)
+    with pytest.raises(SystemExit, match=r"--ship: .*not finished"):
+        training.train_command("prog", "S1", tmp_path, lambda: unfinished,
+                               lambda: training.ship(tmp_path, "S1"))  # fmt: skip
+
+
+def test_train_command__interrupted_says_what_a_rerun_resumes_from(tmp_path, capsys):
+    def interrupted():
+        raise KeyboardInterrupt
+
+    assert training.train_command("prog", "S1", tmp_path, interrupted) == 130
+    assert capsys.readouterr().err == (
+        "\nprog: interrupted; no checkpoint yet (a rerun starts over); rerun the same command "
+        "to resume\n"
+    )
+    (tmp_path / "state.ckpt").write_bytes(b"")
+    assert training.train_command("prog", "S1", tmp_path, interrupted) == 130
+    assert f"{tmp_path / 'state.ckpt'} keeps the last checkpoint" in capsys.readouterr().err
 
 
 @pytest.mark.slow

@@ -422,3 +422,50 @@ def test_train_tick__inactive_slots_store_and_update_nothing():
     np.testing.assert_array_equal(learner.has_prev, [False, False, True])
     with pytest.raises(ValueError, match="obs_vec"):
         dqn.train_tick(SMALL, jax.random.key(0), learner, jnp.ones((2, 6)), jnp.zeros(3), active, 0)
+
+
+def _counting_tick(learner, vec, rewards, terminal, active, *, per_decision):
+    """`q_learning_tick` with an update that only counts and a policy that acts 1 everywhere."""
+
+    def update(state, batch):
+        one = jnp.ones((), jnp.float32)
+        return state._replace(updates=state.updates + 1), dqn.UpdateMetrics(one, one, one)
+
+    def policy(key, params, vec, eps):
+        return jnp.ones(vec.shape[:-1], jnp.int32)
+
+    return dqn.q_learning_tick(update, policy, jax.random.key(0), learner, vec, rewards,
+                               terminal, active, 0.0, batch_size=2, learning_starts=1,
+                               per_decision=per_decision)  # fmt: skip
+
+
+def test_q_learning_tick__agents_rows_terminal_and_update_counts():
+    # W = 2 simulations of K = 3 agents, O = 6: the stored rows are simulation-major, a terminal
+    # tick marks its K rows done and ends the episode, and updates count decisions or transitions
+    train = dqn.train_init(jax.random.key(0), SMALL)
+    for per_decision, updates in ((True, 2), (False, 1)):
+        learner = dqn.learner_state(train, dqn.buffer_init(50), (2, 3))
+        vec = jnp.arange(36, dtype=jnp.float32).reshape(2, 3, 6)
+        active = jnp.array([True, False])
+        no = jnp.zeros(2, bool)
+        rewards = jnp.arange(6, dtype=jnp.float32).reshape(2, 3)
+        learner, actions, m = _counting_tick(learner, vec, rewards, no, active,
+                                             per_decision=per_decision)  # fmt: skip
+        assert actions.shape == (2, 3) and int(learner.buffer.size) == 0
+        assert int(m.n_updates) == 0  # an empty buffer never updates
+        np.testing.assert_array_equal(learner.has_prev, [True, False])
+        np.testing.assert_array_equal(learner.prev_obs[0], vec[0])
+        np.testing.assert_array_equal(learner.prev_obs[1], 0.0)
+        both = jnp.array([True, True])
+        learner, _, m = _counting_tick(learner, vec + 100, rewards, jnp.array([True, False]), both,
+                                       per_decision=per_decision)  # fmt: skip
+        data = learner.buffer.data
+        assert int(learner.buffer.size) == 3  # only simulation 0 had a previous tick
+        np.testing.assert_array_equal(data.obs[:3], vec[0])
+        np.testing.assert_array_equal(data.next_obs[:3], vec[0] + 100)
+        np.testing.assert_array_equal(data.reward[:3], rewards[0])
+        np.testing.assert_array_equal(data.done[:3], 1.0)
+        np.testing.assert_array_equal(data.action[:3], 1)
+        np.testing.assert_array_equal(learner.has_prev, [False, True])  # 0 ended, 1 began
+        # per decision: both active simulations update; per transition: the one that stored
+        assert int(m.n_updates) == updates

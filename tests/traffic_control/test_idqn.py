@@ -172,7 +172,7 @@ def test_load_config__repo_toml_is_resco_and_unknown_fields_are_named(tmp_path):
 
 
 def _map_plans(name):
-    from closedloop.net_training import map_scenario
+    from closedloop.training import map_scenario
     from sumo_bridge import signal_plans
 
     return plan_arrays(signal_plans(map_scenario(name, 0)))

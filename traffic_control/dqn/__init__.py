@@ -8,7 +8,7 @@ the checkpoints; the registry builds the "dqn" controller with `make_dqn` and `l
     network     QNetwork, q_values, act, obs_vector, reward
     replay      Transition, ReplayBuffer, buffer_init / buffer_add / buffer_sample
     learner     TrainState, td_loss, td_loss_with, apply_update, update, epsilon, LearnerState,
-                train_tick
+                train_tick; q_learning_tick, the tick IDQN shares (traffic_control.idqn)
     checkpoint  checkpoint_to_bytes / checkpoint_from_bytes, load_policy
     controller  make_dqn (greedy, key-first step)
 """
@@ -50,10 +50,13 @@ from traffic_control.dqn.learner import (
     episode_reset,
     epsilon,
     learner_init,
+    learner_state,
     optimizer,
+    q_learning_tick,
     td_loss,
     td_loss_with,
     train_init,
+    train_state,
     train_tick,
     update,
 )
@@ -110,6 +113,7 @@ __all__ = [
     "episode_reset",
     "epsilon",
     "learner_init",
+    "learner_state",
     "load_checkpoint",
     "load_config",
     "load_policy",
@@ -118,11 +122,13 @@ __all__ = [
     "network_init",
     "obs_vector",
     "optimizer",
+    "q_learning_tick",
     "q_values",
     "reward",
     "td_loss",
     "td_loss_with",
     "train_init",
+    "train_state",
     "train_tick",
     "update",
 ]

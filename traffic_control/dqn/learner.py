@@ -1,6 +1,11 @@
 """The DQN learner (SPEC 7): TD update, epsilon schedule, one lockstep tick of W simulations.
 
-Shapes: O = input features, A = actions, B = minibatch, W = simulations stepped in lockstep.
+Shapes: O = input features, A = actions, B = minibatch, W = simulations stepped in lockstep,
+K agents per simulation (a network's lights; none at the junction).
+
+The Q-learning itself (replay, TD loss, target sync, optax update, the lockstep tick) is written
+once for any Q-function and policy: `td_loss_with`, `apply_update`, `q_learning_tick`;
+traffic_control.idqn (RESCO.md 8) runs the same code with its network, masks and Huber loss.
 
 - Adam (optax, lr 1e-3) on the mean squared TD error against r + gamma max_a' Q_target(s', a').
 - The target network is copied every `target_sync` updates (`optax.periodic_update`). SPEC 7
@@ -45,15 +50,19 @@ def optimizer(cfg: DQNConfig) -> optax.GradientTransformation:
     return optax.adam(cfg.learning_rate)
 
 
-def train_init(key: Array, cfg: DQNConfig) -> TrainState:
-    """Fresh online network, target = online, fresh Adam state."""
-    params = network_init(key, cfg)
+def train_state(params: Any, tx: optax.GradientTransformation) -> TrainState:
+    """Online network `params`, target = online, a fresh optimiser state, no updates yet."""
     return TrainState(
         params=params,
         target_params=jax.tree.map(jnp.copy, params),
-        opt_state=optimizer(cfg).init(params),
+        opt_state=tx.init(params),
         updates=jnp.zeros((), jnp.int32),
     )
+
+
+def train_init(key: Array, cfg: DQNConfig) -> TrainState:
+    """Fresh online network, target = online, fresh Adam state."""
+    return train_state(network_init(key, cfg), optimizer(cfg))
 
 
 class UpdateMetrics(NamedTuple):
@@ -156,26 +165,32 @@ def epsilon(cfg: DQNConfig, episode: Array | int, episodes: int) -> Array:
 
 
 class LearnerState(NamedTuple):
-    """Everything the trainer carries between decision ticks, apart from the simulations."""
+    """Everything a trainer carries between decision ticks, apart from the simulations. K is
+    absent for the junction's one agent per simulation, L lights for a network's shared one."""
 
     train: TrainState
     buffer: ReplayBuffer
-    prev_obs: Array  # (W, O) input vector seen at the previous tick
-    prev_action: Array  # (W,) int32 action chosen at the previous tick
+    prev_obs: Array  # (W, [K,] O) input vectors seen at the previous tick
+    prev_action: Array  # (W, [K]) int32 actions chosen at the previous tick
     has_prev: Array  # (W,) bool, a previous tick exists in this episode
+
+
+def learner_state(train: TrainState, buffer: ReplayBuffer, agents: tuple[int, ...]) -> LearnerState:
+    """A learner with no previous tick for ``agents`` = (W,) or (W, K) acting slots."""
+    return LearnerState(
+        train=train,
+        buffer=buffer,
+        prev_obs=jnp.zeros((*agents, buffer.data.obs.shape[1]), jnp.float32),
+        prev_action=jnp.zeros(agents, jnp.int32),
+        has_prev=jnp.zeros(agents[:1], bool),
+    )
 
 
 def learner_init(key: Array, cfg: DQNConfig, n_sims: int) -> LearnerState:
     """Fresh learner for W = n_sims simulations in lockstep."""
     if not isinstance(n_sims, int | np.integer) or isinstance(n_sims, bool) or n_sims < 1:
         raise ValueError(f"n_sims must be a positive int, got {n_sims!r}")
-    return LearnerState(
-        train=train_init(key, cfg),
-        buffer=buffer_init(cfg.buffer_capacity),
-        prev_obs=jnp.zeros((n_sims, OBS_DIM), jnp.float32),
-        prev_action=jnp.zeros((n_sims,), jnp.int32),
-        has_prev=jnp.zeros((n_sims,), bool),
-    )
+    return learner_state(train_init(key, cfg), buffer_init(cfg.buffer_capacity), (n_sims,))
 
 
 def episode_reset(learner: LearnerState, slots: Array) -> LearnerState:
@@ -186,6 +201,82 @@ def episode_reset(learner: LearnerState, slots: Array) -> LearnerState:
 class TickMetrics(NamedTuple):
     n_updates: Array  # () updates done this tick
     loss: Array  # () mean loss over this tick's updates (0 if none)
+
+
+def q_learning_tick(
+    update: Callable[[TrainState, Transition], tuple[TrainState, UpdateMetrics]],
+    policy: Callable[[Array, Any, Array, Array], Array],
+    key: Array,
+    learner: LearnerState,
+    obs_vec: Array,  # (W, [K,] O)
+    rewards: Array,  # (W, [K]) observed now for prev_action
+    terminal: Array,  # (W,) bool, this is the episode's last decision
+    active: Array,  # (W,) bool, the simulation produced a decision tick now
+    eps: Array,  # (W,) or () exploration rate
+    *,
+    batch_size: int,
+    learning_starts: int,
+    per_decision: bool,
+) -> tuple[LearnerState, Array, TickMetrics]:
+    """One decision tick of W simulations in lockstep, the Q-learning both DQNs share.
+
+    Store (s_prev, a_prev, r, s, terminal) of every agent of the active simulations that have a
+    previous tick; then one `update` per simulation, in order, each on a fresh minibatch of
+    ``batch_size`` once the buffer holds ``learning_starts``: per active simulation with
+    ``per_decision`` (SPEC 7: one step per decision), else per stored transition (pfrl updates in
+    `observe`, not at an episode's first observation); then ``policy(key, params, obs_vec, eps)
+    -> actions (W, [K])`` with the updated network. Inactive slots store nothing, update nothing
+    and keep their previous state; a terminal tick ends the slot's episode."""
+    agents = learner.prev_action.shape
+    n_sims, obs_dim = agents[0], learner.prev_obs.shape[-1]
+    k_update, k_act = jax.random.split(key)
+    obs_vec = obs_vec.astype(jnp.float32)
+    active = active.astype(bool)
+    stored = active & learner.has_prev
+    per_agent = functools.partial(jnp.broadcast_to, shape=agents[::-1])
+    transitions = Transition(
+        obs=learner.prev_obs.reshape(-1, obs_dim),
+        action=learner.prev_action.reshape(-1),
+        reward=rewards.astype(jnp.float32).reshape(-1),
+        next_obs=obs_vec.reshape(-1, obs_dim),
+        done=per_agent(terminal.astype(jnp.float32)).T.reshape(-1),
+    )
+    buf = buffer_add(learner.buffer, transitions, valid=per_agent(stored).T.reshape(-1))
+
+    def one_update(carry, xs):
+        state, loss_sum, n_done = carry
+        k, is_active = xs
+        ready = is_active & (buf.size >= learning_starts)
+
+        def do(state):
+            new_state, metrics = update(state, buffer_sample(k, buf, batch_size))
+            return new_state, metrics.loss
+
+        state, loss = jax.lax.cond(ready, do, lambda s: (s, jnp.zeros((), jnp.float32)), state)
+        return (state, loss_sum + loss, n_done + ready.astype(jnp.int32)), None
+
+    init = (learner.train, jnp.zeros((), jnp.float32), jnp.zeros((), jnp.int32))
+    (train, loss_sum, n_updates), _ = jax.lax.scan(
+        one_update, init, (jax.random.split(k_update, n_sims), active if per_decision else stored)
+    )
+    actions = policy(k_act, train.params, obs_vec, eps)
+    slot = active.reshape(n_sims, *[1] * (obs_vec.ndim - 1))
+    new = LearnerState(
+        train=train,
+        buffer=buf,
+        prev_obs=jnp.where(slot, obs_vec, learner.prev_obs),
+        prev_action=jnp.where(slot[..., 0], actions, learner.prev_action),
+        has_prev=(learner.has_prev | active) & ~(active & terminal.astype(bool)),
+    )
+    return new, actions, TickMetrics(n_updates, loss_sum / jnp.maximum(n_updates, 1))
+
+
+def _greedy_or_random(key: Array, params: Any, obs_vec: Array, eps: Array) -> Array:
+    """(W,) epsilon-greedy actions of the junction's W simulations, one key each."""
+    n_sims = obs_vec.shape[0]
+    eps = jnp.broadcast_to(jnp.asarray(eps, jnp.float32), (n_sims,))
+    return jax.vmap(act, in_axes=(0, None, 0, 0))(jax.random.split(key, n_sims), params, obs_vec,
+                                                  eps)  # fmt: skip
 
 
 def _train_tick(
@@ -204,49 +295,12 @@ def _train_tick(
         raise ValueError(
             f"rewards and active must have shape ({n_sims},), got {rewards.shape}, {active.shape}"
         )
-    k_update, k_act = jax.random.split(key)
-    obs_vec = obs_vec.astype(jnp.float32)
-    active = active.astype(bool)
-    transitions = Transition(
-        obs=learner.prev_obs,
-        action=learner.prev_action,
-        reward=rewards.astype(jnp.float32),
-        next_obs=obs_vec,
-        done=jnp.zeros((n_sims,), jnp.float32),
-    )
-    buf = buffer_add(learner.buffer, transitions, valid=active & learner.has_prev)
-
-    # One update per decision of each active simulation (SPEC 7: one step per tick, per sim).
-    def one_update(carry, xs):
-        state, loss_sum, n_done = carry
-        k, is_active = xs
-        ready = is_active & (buf.size >= cfg.learning_starts)
-
-        def do(state):
-            batch = buffer_sample(k, buf, cfg.batch_size)
-            new_state, metrics = _update(cfg, state, batch)
-            return new_state, metrics.loss
-
-        state, loss = jax.lax.cond(ready, do, lambda s: (s, jnp.zeros((), jnp.float32)), state)
-        return (state, loss_sum + loss, n_done + ready.astype(jnp.int32)), None
-
-    init = (learner.train, jnp.zeros((), jnp.float32), jnp.zeros((), jnp.int32))
-    (train, loss_sum, n_updates), _ = jax.lax.scan(
-        one_update, init, (jax.random.split(k_update, n_sims), active)
-    )
-    eps = jnp.broadcast_to(jnp.asarray(eps, jnp.float32), (n_sims,))
-    actions = jax.vmap(act, in_axes=(0, None, 0, 0))(
-        jax.random.split(k_act, n_sims), train.params, obs_vec, eps
-    )
-    new = LearnerState(
-        train=train,
-        buffer=buf,
-        prev_obs=jnp.where(active[:, None], obs_vec, learner.prev_obs),
-        prev_action=jnp.where(active, actions, learner.prev_action),
-        has_prev=learner.has_prev | active,
-    )
-    metrics = TickMetrics(n_updates, loss_sum / jnp.maximum(n_updates, 1))
-    return new, actions, metrics
+    # Episodes end by time, not by failure: no transition is terminal (SPEC 7).
+    return q_learning_tick(
+        functools.partial(_update, cfg), _greedy_or_random, key, learner, obs_vec, rewards,
+        jnp.zeros((n_sims,), bool), active, eps, batch_size=cfg.batch_size,
+        learning_starts=cfg.learning_starts, per_decision=True,
+    )  # fmt: skip
 
 
 @functools.partial(jax.jit, static_argnums=0)
