@@ -1,4 +1,5 @@
-"""The sweep's figures: per-scenario bars of idle and CO2, cumulative curves per controller."""
+"""The sweep's figures: at the junction per-scenario bars of idle and CO2 and cumulative curves per
+controller; on network maps the mean delay per map and controller."""
 
 from __future__ import annotations
 
@@ -127,3 +128,25 @@ def write_figures(runs: pd.DataFrame, ticks: pd.DataFrame, out: Path) -> list[st
     fig.tight_layout()
     _save_png(fig, out / "fig_cumulative_switches.png")
     return [*names, "fig_s4_cumulative_idle.png", "fig_cumulative_switches.png"]
+
+
+def figure_delay(summary: pd.DataFrame, path: Path) -> None:
+    """Mean delay per map and controller with the 95 % intervals of a maps summary
+    (closedloop.report.summarise_maps)."""
+    plt = _plt()
+    maps = sorted(summary["map"].unique())
+    controllers = sorted(summary["controller"].unique())
+    fig, ax = plt.subplots(figsize=(max(6, 1.4 * len(maps)), 4))
+    width = 0.8 / max(len(controllers), 1)
+    for i, c in enumerate(controllers):
+        rows = summary[summary.controller == c].groupby("map")
+        mean = rows["delay_mean_mean"].mean().reindex(maps)
+        ci = rows["delay_mean_ci95"].mean().reindex(maps).fillna(0.0)
+        x = np.arange(len(maps)) + (i - (len(controllers) - 1) / 2) * width
+        ax.bar(x, mean, width, yerr=ci, capsize=3, label=c)
+    ax.set_xticks(np.arange(len(maps)), maps, rotation=20)
+    ax.set_ylabel("mean delay per vehicle (s)")
+    ax.set_title("RESCO delay (timeLoss + departDelay), mean and 95 % interval over seeds")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    _save_png(fig, path)

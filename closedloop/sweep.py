@@ -22,17 +22,7 @@ from closedloop.executors import EXECUTORS, bare_sumo_estimate, parallelism
 from closedloop.files import atomic_write
 from closedloop.protocol import RESULTS_DIR, SweepConfig
 from closedloop.records import Record, RunStore, run_key
-from closedloop.setup import (
-    Cell,
-    CellKey,
-    cells,
-    fit_missing,
-    maps_of,
-    plan,
-    resolve,
-    skipped,
-    validate,
-)
+from closedloop.setup import Cell, CellKey, cells, fit_missing, plan, resolve, skipped, validate
 from sumo_bridge.resources import cache_dir
 
 COMPILE_CACHE = cache_dir("jax")
@@ -138,11 +128,7 @@ def run(
         # parent overlap its decisions with stepping)
         stats["ratio"] = wall / (stats["bare_sumo_s"] / stats["parallel"])
     atomic_write(out / "timing.json", json.dumps(stats, indent=1))
-    if report and maps_of(cfg) != ("",):
-        from closedloop.network_report import write_network_report
-
-        write_network_report(runs, out, cfg)
-    elif report:
+    if report:
         from closedloop.report import write_report
 
         write_report(runs, ticks, out, cfg)

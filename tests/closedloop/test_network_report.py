@@ -1,12 +1,12 @@
-"""The network report: per-map tables, paired comparisons against max_pressure and IDQN, the AIF
-goal lines and decision throughput, from a runs table."""
+"""The report's network sections: per-map tables, paired comparisons against max_pressure and
+IDQN, the AIF goal lines and decision throughput, from a runs table."""
 
 from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
 
-from closedloop.network_report import goal_lines, paired_table, summarise, write_network_report
+from closedloop.report import goal_lines, paired_against, summarise_maps, write_report
 
 # mean delay per (map, controller): aif_net beats max_pressure on cologne1 and ingolstadt7 only
 DELAYS = {
@@ -48,27 +48,27 @@ def _runs(seeds=(1, 2, 3)):
 
 
 def test_summarise__decision_rate_is_decisions_over_seconds():
-    summary = summarise(_runs())
+    summary = summarise_maps(_runs())
     assert np.allclose(summary["decisions_per_s"], 720.0)
 
 
 def test_goal_lines__count_real_maps_below_max_pressure_and_compare_with_idqn():
-    lines = goal_lines(summarise(_runs()))
+    lines = goal_lines(summarise_maps(_runs()))
     assert "- S0 aif_net: below max_pressure's mean delay on 2 of 3 real-world maps" in lines[0]
     assert "cologne1, ingolstadt7" in lines[0]
     assert lines[1] == "- S0 aif_net against idqn's mean delay: cologne1 +24.8 %"  # 25.2 / 20.2
 
 
-def test_paired_table__against_idqn_only_where_it_ran():
-    table = paired_table(_runs(), "idqn")
+def test_paired_against__against_idqn_only_where_it_ran():
+    table = paired_against(_runs(), "idqn")
     rows = [line for line in table.splitlines() if line.startswith("| cologne")]
     assert [r.split(" | ")[2] for r in rows] == ["aif_net", "max_pressure"]
     assert "+5.00" in rows[0]  # aif_net - idqn on cologne1, every seed
 
 
-def test_write_network_report__sections(tmp_path):
+def test_write_report__map_sections_for_runs_on_maps(tmp_path):
     cfg = SimpleNamespace(name="t", scenarios=(0,), controllers=("aif_net",), seeds=(1, 2, 3))
-    text = write_network_report(_runs(), tmp_path, cfg).read_text()
+    text = write_report(_runs(), pd.DataFrame(), tmp_path, cfg).read_text()
     assert "## Paired differences against max_pressure" in text
     assert "## Paired differences against idqn" in text
     assert "## Active inference against the baselines" in text
