@@ -30,8 +30,8 @@ Per tick the codes go down and a fixed-layout record comes up (sumo_bridge.wire)
 read syscall. The junction's measurement per tick (SPEC 4, sumo_bridge.measure) is "edge"
 (per-edge aggregates, the default) or "ordered" (the published summation order); a network's is
 RESCO's. With no more workers than cores, a worker polls for `spin_s` before it
-sleeps on its pipe (SPIN_S). The module is over 400 lines because supervision, streaming and the
-per-tick bookkeeping share the pool's state; what differs per kind of scenario is its layout.
+sleeps on its pipe (SPIN_S). Supervision, streaming and the per-tick bookkeeping share the pool's
+state, so they stay in one module; what differs per kind of scenario is its layout.
 """
 
 from __future__ import annotations
