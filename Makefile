@@ -25,7 +25,7 @@ FAST_TIER := not sumo and not subprocess and not slow
 
 test: install
 	$(BIN)/ruff check .
-	$(PYTEST)
+	$(PYTEST) --durations=25
 
 test-fast: install
 	$(PYTEST) -m "$(FAST_TIER)" --hypothesis-profile=fast

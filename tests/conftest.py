@@ -27,6 +27,7 @@ import importlib
 import inspect
 import json
 import os
+import signal
 import subprocess
 import sys
 import types
@@ -53,6 +54,11 @@ if os.environ["JAX_COMPILATION_CACHE_DIR"]:  # set empty, the cache is off
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 settings.register_profile("fast", max_examples=5)
+
+# A suite started in the background by a non-interactive shell (`make test &`, nohup) inherits
+# SIGINT ignored, and so would every command it starts; the interrupt tests need the default.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 SHARED_DIR = (ROOT.parent / "shared").resolve()
 REFERENCE_DIR = SHARED_DIR / "reference"
