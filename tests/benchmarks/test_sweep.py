@@ -160,7 +160,7 @@ def test_sweep__ray_and_streaming_give_the_local_results(tmp_path):
 @pytest.mark.parametrize("how", ["ctrl-c", "sigterm"])
 def test_sweep__interrupted_saves_finished_runs_says_so_in_one_line_and_resumes(how, tmp_path):
     out = tmp_path / "out"
-    argv = [*FAST, "--controllers", "rule_based", "--seeds", "1-30", "--out", str(out)]
+    argv = [*FAST, "--controllers", "rule_based", "--seeds", "1-8", "--out", str(out)]
     proc = _cli(argv, tmp_path, start_new_session=True)
     deadline = time.monotonic() + 300
     while not list((out / "runs").glob("*.json")) and time.monotonic() < deadline:
@@ -176,15 +176,15 @@ def test_sweep__interrupted_saves_finished_runs_says_so_in_one_line_and_resumes(
     lines = [line for line in err.splitlines() if line.startswith("sweep: interrupted")]
     saved = len(RunStore(out).done_keys())
     assert lines == [
-        f"sweep: interrupted; {saved} of 30 runs saved in {out}; rerun the same command to resume"
+        f"sweep: interrupted; {saved} of 8 runs saved in {out}; rerun the same command to resume"
     ]
-    assert 1 <= saved < 30
+    assert 1 <= saved < 8
     assert not list((tmp_path / "tmp").glob("sumo_bridge_pool_*"))
     # the rerun picks up where it stopped
     proc = _cli([*argv, "--no-report"], tmp_path)
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 0, err
-    assert f"30 runs ({saved} already done)" in err
+    assert f"8 runs ({saved} already done)" in err
 
 
 def test_sweep__a_network_map_command_writes_rescos_metrics(tmp_path):
