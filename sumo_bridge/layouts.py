@@ -52,7 +52,7 @@ class Layout:
 
     def codes(self, actions: np.ndarray, b: int, ready: Sequence[int]) -> list:
         """Each row's code for the wire (int32 bytes, one per light); the rows in `ready` are
-        checked."""
+        checked. A row of END_RUN codes (sumo_bridge.wire) ends its run."""
         lights = self.shape[0]
         if actions.shape != (b, lights) or actions.dtype.kind not in "iu":
             raise ValueError(
@@ -63,7 +63,8 @@ class Layout:
         if not ready:
             return codes
         sub = actions[ready]
-        bad = (sub < LEAVE_LIGHT) | (sub >= self.limits)
+        ending = (sub == wire.END_RUN).all(axis=1, keepdims=True)  # rows that end their run
+        bad = ((sub < LEAVE_LIGHT) & ~ending) | (sub >= self.limits)
         if bad.any():  # validate every row before any worker moves
             r, k = np.argwhere(bad)[0]
             raise ValueError(

@@ -23,6 +23,7 @@ from sumo_bridge._libsumo import libsumo
 from sumo_bridge.lights import Lights, make_lights
 from sumo_bridge.measure import make_measure
 from sumo_bridge.types import RunConfig, RunSummary
+from sumo_bridge.wire import ends_run
 
 
 class Simulation:
@@ -77,6 +78,9 @@ class Simulation:
         once the run is over."""
         if not self._running:
             raise RuntimeError(f"{self.cfg.scenario} seed {self.cfg.seed}: simulation not running")
+        if ends_run(actions):  # the caller ends the run here (sumo_bridge.wire.END_RUN)
+            self.lights.truncated = True
+            return None
         return self._observe() if self.lights.advance(actions, self._ticks) else None
 
     def _observe(self) -> bytes:

@@ -25,6 +25,16 @@ _PHASE = struct.Struct("<i")
 _CHUNK = 1 << 16  # first read of a frame
 _left: dict[int, bytes] = {}  # fd -> bytes read beyond the last frame
 _TICK_FRAMES: dict[int, bytes] = {}  # phase code -> its whole frame
+# A tick whose every code is END_RUN ends the run there (truncated), without stepping: an
+# environment's reset before its episode's end (sumo_bridge.env).
+END_RUN = -2
+
+
+def ends_run(codes: int | bytes) -> bool:
+    """Whether a tick's codes (one int, or int32 bytes per light) are all END_RUN."""
+    if isinstance(codes, bytes):
+        return len(codes) > 0 and bool((np.frombuffer(codes, "<i4") == END_RUN).all())
+    return codes == END_RUN
 
 
 def unpack_records(records: list[bytes], dtype: np.dtype) -> np.ndarray:

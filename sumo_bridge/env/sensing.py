@@ -1,0 +1,45 @@
+"""The paper's sensor channel on an environment's ticks (traffic_control.sensor, JAX).
+
+Imported only when the disturbances ask for noise (S1-S4): sumo_bridge imports no JAX at module
+import, and workers never import this module. Keys as the sweep's driver draws them
+(closedloop.network): the run's root key `jax.random.key(seed)`, the sensor half of
+`tick_keys(root, tick)`, split once per light in light order, so an agent sees the noise a sweep
+controller would see for the same seed and traffic (JAX's float64 setting being the same).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+
+class Sensing:
+    """Noisy (queue, approach, count, out_queue) of every light of one simulation at one tick."""
+
+    def __init__(self, scenario: Any, lights: int):
+        import jax
+
+        from traffic_control.network import LaneObs
+        from traffic_control.sensor import SensorConfig, observe_lanes, tick_keys
+
+        d = scenario.disturbances
+        cfg = SensorConfig(occlusion=bool(d.occlusion))
+        self._jax = jax
+
+        def draw(root, tick, obs, heavy, weather):
+            keys = jax.random.split(tick_keys(root, tick)[0], lights)
+            return jax.vmap(lambda k, o, h: observe_lanes(k, o, h, weather, cfg, True))(
+                keys, obs, heavy
+            )
+
+        self._draw = jax.jit(draw)
+        self._obs = LaneObs
+
+    def __call__(self, seed: int, tick: int, fields: dict[str, np.ndarray]) -> dict[str, Any]:
+        """`fields`: one row of the pool's batch (L, ...) arrays; the noisy counts as numpy."""
+        jax = self._jax
+        obs = self._obs(**{f: fields[f] for f in self._obs._fields})
+        noisy = self._draw(jax.random.key(seed), tick, obs, fields["heavy"], fields["weather"])
+        return {f: np.asarray(getattr(noisy, f)) for f in ("queue", "approach", "count",
+                                                           "out_queue")}  # fmt: skip

@@ -1,0 +1,80 @@
+"""sumo_bridge.env: the PettingZoo parallel environment on RESCO's maps (real SUMO, short
+episodes), its seeding, its errors, and that it leaves no process or folder behind."""
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test
+
+from sumo_bridge.env import EnvError, parallel_env
+
+
+def _random_episode(env, seed, steps=None):
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    rewards = []
+    while env.agents and (steps is None or len(out) <= steps):
+        acts = {a: int(rng.integers(env.action_space(a).n)) for a in env.agents}
+        obs, rew, _, _, _ = env.step(acts)
+        out.append(obs)
+        rewards.append(rew)
+    return out, rewards
+
+
+@pytest.mark.parametrize("name", ["resco/cologne1", "resco/cologne3", "resco/ingolstadt1"])
+def test_parallel_env__passes_pettingzoo_api_test(name, no_orphans):
+    env = parallel_env(name, num_seconds=60)
+    try:
+        parallel_api_test(env, num_cycles=10)
+    finally:
+        env.close()
+
+
+def test_parallel_env__reset_seed_replays_the_episode(no_orphans):
+    env = parallel_env("resco/cologne8", num_seconds=150)
+    try:
+        first, r1 = _random_episode(env, 5)
+        other, _ = _random_episode(env, 6)
+        again, r2 = _random_episode(env, 5)
+    finally:
+        env.close()
+    assert len(first) == 16  # the observation at begin, then 150 s / 10 s decisions
+    for a, b in zip(first, again, strict=True):
+        assert all(np.array_equal(a[k], b[k]) for k in a)
+    assert r1 == r2
+    assert any(not np.array_equal(a[k], b[k]) for a, b in zip(first, other, strict=True) for k in a)
+
+
+def test_parallel_env__spaces_are_per_light(no_orphans):
+    env = parallel_env("resco/cologne3", num_seconds=30)
+    try:
+        obs, _ = env.reset(seed=1)
+        for agent in env.possible_agents:
+            assert env.observation_space(agent).contains(obs[agent])
+        sizes = {env.action_space(a).n for a in env.possible_agents}
+        assert sizes == {3, 4}  # RESCO.md: two lights with 4 greens, one with 3
+    finally:
+        env.close()
+
+
+def test_parallel_env__bad_input_is_named(no_orphans):
+    with pytest.raises(EnvError, match="nowhere"):
+        parallel_env("resco/nowhere")
+    with pytest.raises(EnvError, match="unknown option 'delta'"):
+        parallel_env("resco/cologne1", delta=5)
+    env = parallel_env("resco/cologne1", num_seconds=20)
+    try:
+        with pytest.raises(EnvError, match="before reset"):
+            env.step({a: 0 for a in env.possible_agents})
+        env.reset(seed=0)
+        agent = env.possible_agents[0]
+        with pytest.raises(EnvError, match=rf"actions\['{agent}'\].*\[0, 4\)"):
+            env.step({agent: 4})
+        with pytest.raises(EnvError, match="unknown agent"):
+            env.observation_space("nope")
+        while env.agents:
+            env.step({a: 0 for a in env.agents})
+        with pytest.raises(EnvError, match="after the episode ended"):
+            env.step({agent: 0})
+    finally:
+        env.close()
