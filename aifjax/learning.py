@@ -15,6 +15,19 @@ Dirichlet mean (``dirichlet_mean``). Novelty, the expected information gain abou
 Gaussian likelihoods learn by the Normal-Inverse-Wishart conjugate update with the state
 posterior as soft assignment (``NIW``, ``learn_gaussian``), with the same forgetting.
 
+Preferences C, initial states D and habits E are Dirichlet counts too (Friston et al. 2016,
+"Active inference and learning"; SPM's spm_MDP_VB_X), each one vector:
+
+  preferences p_C[o] <- omega p_C[o] + eta o_t[o]        (the outcomes met; log C = log mean)
+  initial     p_D[s] <- omega p_D[s] + eta q_1(s)        (the posterior at the first step)
+  habits      p_E[pi] <- omega p_E[pi] + eta q(pi)       (the policy posterior; log E = log mean)
+
+Entries with zero concentration are structural zeros and stay zero (SPM; pymdp's legacy
+``update_state_prior_dirichlet``). These rules do not depend on the observation model, so they
+serve the factorised Gaussian models as they do the categorical ones (a (F, S) p_D learns every
+factor's initial belief at once). A preference over Gaussian outcomes is not a Dirichlet: its
+analogue is ``learn_gaussian`` of a one-state ``NIW`` (posterior ``[1.0]``) on the outcomes met.
+
 Every function is pure, written for one example (vmap over a batch, ``lax.scan`` over time).
 Shapes: S states, O outcomes (categorical) or dimensions (Gaussian), A actions, F factors.
 """
@@ -267,3 +280,131 @@ def niw_expected_obs(niw: NIW) -> GaussianObs:
     d = niw.mean.shape[-1]
     covs = niw.scatter / (niw.dof - d - 1.0)[:, None, None]
     return gaussian_obs(niw.mean, covs)
+
+
+def _check_counts(name: str, p: Array, x: Array) -> None:
+    if np.shape(p) != np.shape(x):
+        raise ValueError(
+            f"{name} must have the shape of its counts {np.shape(p)}, got {np.shape(x)}"
+        )
+
+
+def _learn_counts(p: Array, x: Array, lr: float | Array, forget: float | Array) -> Array:
+    # zero concentrations are structural: nothing is added there, whatever the evidence
+    return forget * p + lr * jnp.where(p > 0, x, 0.0)
+
+
+def learn_preferences(
+    p_c: Array, outcome: Array, *, lr: float | Array = 1.0, forget: float | Array = 1.0
+) -> Array:
+    """Dirichlet update of one modality's preferences, p_C (O,) <- omega p_C + eta o.
+
+    Args:
+      p_c: (O,) concentrations; ``log_dirichlet_mean(p_c)`` is the learned log C.
+      outcome: () int outcome index (out of range: nothing learned), or (O,) a distribution.
+    """
+    if np.ndim(p_c) != 1:
+        raise ValueError(f"p_c must have shape (O,), got shape {np.shape(p_c)}")
+    _check_rates(lr, forget)
+    o = _as_distribution(outcome, np.shape(p_c)[0], p_c.dtype)
+    return _learn_counts(p_c, o, lr, forget)
+
+
+def learn_initial(
+    p_d: Array, posterior: Array, *, lr: float | Array = 1.0, forget: float | Array = 1.0
+) -> Array:
+    """Dirichlet update of the initial-state prior, p_D <- omega p_D + eta q_1(s).
+
+    Args:
+      p_d: (S,) counts of one factor, or (F, S) of a factorised model (any shape works).
+      posterior: q(s) at the first step, the shape of p_d (filtered, or smoothed over an
+        episode, e.g. ``aifjax.hmm.smooth(...).smoothed[0]``).
+    """
+    _check_counts("posterior", p_d, posterior)
+    _check_rates(lr, forget)
+    return _learn_counts(p_d, posterior, lr, forget)
+
+
+def learn_habits(
+    p_e: Array, q_pi: Array, *, lr: float | Array = 1.0, forget: float | Array = 1.0
+) -> Array:
+    """Dirichlet update of the habit over policies, p_E (P,) <- omega p_E + eta q(pi).
+
+    ``log_dirichlet_mean(p_e)`` is the learned log E of q(pi) = softmax(-gamma G + log E).
+    """
+    if np.ndim(p_e) != 1:
+        raise ValueError(f"p_e must have shape (P,), got shape {np.shape(p_e)}")
+    _check_counts("q_pi", p_e, q_pi)
+    _check_rates(lr, forget)
+    return _learn_counts(p_e, q_pi, lr, forget)
+
+
+def log_dirichlet_mean(p: Array, axis: int = -1) -> Array:
+    """log of the Dirichlet mean of p over ``axis``, clipped at machine epsilon (as pymdp's logs).
+
+    The learned log preference (pymdp's C) from p_C, or log habit (log E) from p_E.
+    """
+    return jnp.log(jnp.clip(dirichlet_mean(p, axis), _TINY))
+
+
+class PriorCounts(NamedTuple):
+    """Dirichlet counts of a categorical POMDP's C, D and E (``aifjax.mdp``); None: not learned.
+
+    The learned values replace the model's: log C = ``log_dirichlet_mean(p_c[m])``, D =
+    ``dirichlet_mean(p_d[f])``, log E = ``log_dirichlet_mean(p_e)``.
+    """
+
+    p_c: tuple[Array | None, ...] | None = None  # (O_m,) per modality
+    p_d: tuple[Array | None, ...] | None = None  # (S_f,) per factor
+    p_e: Array | None = None  # (P,) over the agent's policies
+
+
+def learn_prior_counts(
+    counts: PriorCounts,
+    obs: Array,
+    qs: tuple[Array, ...],
+    q_pi: Array,
+    first: Array,
+    *,
+    lr_c: float | Array = 1.0,
+    lr_d: float | Array = 1.0,
+    lr_e: float | Array = 1.0,
+    forget: float | Array = 1.0,
+) -> PriorCounts:
+    """One step of C, D and E learning: p_C from the outcomes obs (M,), p_E from q(pi) (P,), and,
+    when ``first`` (() bool, the episode's first step), p_D from the posteriors qs (S_f,)."""
+
+    def each(ps, xs, fn):
+        if ps is None:
+            return None
+        return tuple(p if p is None else fn(p, x) for p, x in zip(ps, xs, strict=True))
+
+    p_c = each(counts.p_c, obs, lambda p, o: learn_preferences(p, o, lr=lr_c, forget=forget))
+    p_d = each(
+        counts.p_d,
+        qs,
+        lambda p, q: jnp.where(first, learn_initial(p, q, lr=lr_d, forget=forget), p),
+    )
+    p_e = None if counts.p_e is None else learn_habits(counts.p_e, q_pi, lr=lr_e, forget=forget)
+    return PriorCounts(p_c, p_d, p_e)
+
+
+def apply_prior_counts(model, counts: PriorCounts | None):
+    """The model (an ``aifjax.mdp.DiscreteModel``) with its learned C and D in place."""
+    if counts is None:
+        return model
+    if counts.p_c is not None:
+        model = model._replace(
+            log_c=tuple(
+                c if p is None else log_dirichlet_mean(p)
+                for c, p in zip(model.log_c, counts.p_c, strict=True)
+            )
+        )
+    if counts.p_d is not None:
+        model = model._replace(
+            initial=tuple(
+                d if p is None else dirichlet_mean(p)
+                for d, p in zip(model.initial, counts.p_d, strict=True)
+            )
+        )
+    return model

@@ -185,3 +185,78 @@ def test_bad_shapes__name_the_field():
         L.learn_likelihood(jnp.asarray(p_a), jnp.ones(2), jnp.asarray(q0))
     with pytest.raises(ValueError, match="covs"):
         L.niw_prior(jnp.zeros((3, 2)), jnp.zeros((3, 2)))
+
+
+def test_learn_preferences__counts_outcomes_with_forgetting_and_structural_zeros():
+    p_c = jnp.asarray([2.0, 0.0, 1.0, 0.5])
+    got = L.learn_preferences(p_c, 2, lr=0.5, forget=0.9)
+    np.testing.assert_allclose(got, [1.8, 0.0, 1.4, 0.45], rtol=1e-12)
+    # an outcome where the count is a structural zero adds nothing; a distribution adds its mass
+    np.testing.assert_allclose(L.learn_preferences(p_c, 1), p_c)
+    soft = L.learn_preferences(p_c, jnp.asarray([0.5, 0.2, 0.3, 0.0]))
+    np.testing.assert_allclose(soft, [2.5, 0.0, 1.3, 0.5], rtol=1e-12)
+    eps = np.finfo(np.float64).eps  # clipped before the mean and inside the log, as pymdp's
+    clipped = np.clip(np.asarray(got), eps, None)
+    want = np.log(np.clip(clipped / clipped.sum(), eps, None))
+    np.testing.assert_allclose(L.log_dirichlet_mean(got), want)
+
+
+def test_learn_initial__matches_pymdp_legacy_update_state_prior_dirichlet():
+    from pymdp.legacy import learning as legacy
+    from pymdp.legacy import utils as lu
+
+    rng = np.random.default_rng(7)
+    p_d = [rng.gamma(2.0, size=4), np.array([1.0, 0.0, 3.0])]
+    qs = [rand_stochastic(rng, (4,)), np.array([0.2, 0.3, 0.5])]
+    theirs = legacy.update_state_prior_dirichlet(
+        lu.obj_array_from_list([p.copy() for p in p_d]), lu.obj_array_from_list(qs), lr=0.6
+    )
+    for p, q, t in zip(p_d, qs, theirs, strict=True):
+        got = L.learn_initial(jnp.asarray(p), jnp.asarray(q), lr=0.6)
+        np.testing.assert_allclose(got, t, rtol=1e-12)
+    # a factorised model's (F, S) counts learn every factor at once, with forgetting
+    stacked = rng.gamma(2.0, size=(2, 3))
+    q2 = rand_stochastic(rng, (2, 3))
+    got = L.learn_initial(jnp.asarray(stacked), jnp.asarray(q2), lr=2.0, forget=0.5)
+    np.testing.assert_allclose(got, 0.5 * stacked + 2.0 * q2, rtol=1e-12)
+
+
+def test_learn_habits__adds_the_policy_posterior():
+    rng = np.random.default_rng(8)
+    p_e = rng.gamma(2.0, size=6)
+    q_pi = rand_stochastic(rng, (6,))
+    got = jax.jit(lambda p, q: L.learn_habits(p, q, lr=0.3, forget=0.8))(
+        jnp.asarray(p_e), jnp.asarray(q_pi)
+    )
+    np.testing.assert_allclose(got, 0.8 * p_e + 0.3 * q_pi, rtol=1e-12)
+    with pytest.raises(ValueError, match="q_pi"):
+        L.learn_habits(jnp.asarray(p_e), jnp.ones(5) / 5)
+    with pytest.raises(ValueError, match="p_c"):
+        L.learn_preferences(jnp.ones((2, 3)), 0)
+    with pytest.raises(ValueError, match="forget"):
+        L.learn_initial(jnp.ones(3), jnp.ones(3) / 3, forget=0.0)
+
+
+def test_learn_prior_counts__first_step_only_for_initial_and_apply():
+    from aifjax import mdp
+
+    _, model = mdp.make_discrete_model(
+        [np.eye(3), np.full((2, 3), 0.5)], [np.tile(np.eye(3), (2, 1, 1))], a_deps=[(0,), (0,)]
+    )
+    counts = L.PriorCounts(
+        p_c=(jnp.ones(3), None), p_d=(jnp.asarray([1.0, 2.0, 1.0]),), p_e=jnp.ones(2)
+    )
+    qs = (jnp.asarray([0.1, 0.6, 0.3]),)
+    q_pi = jnp.asarray([0.25, 0.75])
+    first = L.learn_prior_counts(counts, jnp.asarray([2, 1]), qs, q_pi, jnp.asarray(True))
+    later = L.learn_prior_counts(first, jnp.asarray([0, 1]), qs, q_pi, jnp.asarray(False))
+    np.testing.assert_allclose(later.p_c[0], [2.0, 1.0, 2.0])
+    assert later.p_c[1] is None
+    np.testing.assert_allclose(first.p_d[0], [1.1, 2.6, 1.3])
+    np.testing.assert_allclose(later.p_d[0], first.p_d[0])  # D learns at an episode's start
+    np.testing.assert_allclose(later.p_e, [1.5, 2.5])
+    applied = L.apply_prior_counts(model, later)
+    np.testing.assert_allclose(applied.log_c[0], np.log([0.4, 0.2, 0.4]))
+    np.testing.assert_allclose(applied.log_c[1], model.log_c[1])
+    np.testing.assert_allclose(applied.initial[0], np.asarray(first.p_d[0]) / 5.0)
+    assert L.apply_prior_counts(model, None) is model
