@@ -27,9 +27,11 @@ from typing import Protocol
 import numpy as np
 
 from sumo_bridge._libsumo import libsumo
+from sumo_bridge.layouts import sumo_rl_greens, yellow_index
 from sumo_bridge.scenario import BUSIEST
 from sumo_bridge.types import LEAVE_LIGHT, RunConfig
 
+SUMO_RL = "sumo-rl"  # the light policy of sumo-rl's conventions (sumo_bridge.env.sumorl)
 GREEN_S = 1e6  # an installed green's duration: it never runs out between two decisions
 # libsumo's simulationStep wraps the C++ step with TraCI step-listener bookkeeping; the bridge
 # registers no listeners, so both its loop and the bare baseline call the step itself.
@@ -60,8 +62,11 @@ class Lights(Protocol):
     def run_to_end(self, beat: Callable[[], None] | None) -> int: ...
 
 
-def make_lights(cfg: RunConfig, measure) -> PhaseLight | GreenLights:
-    """The run's light driving: a network's (`cfg.plans`) or the paper junction's."""
+def make_lights(cfg: RunConfig, measure) -> PhaseLight | GreenLights | SumoRLLights:
+    """The run's light driving: sumo-rl's (light policy "sumo-rl"), a network's (`cfg.plans`)
+    or the paper junction's."""
+    if cfg.light_policy == SUMO_RL:
+        return SumoRLLights(cfg, measure)
     return GreenLights(cfg, measure) if cfg.plans else PhaseLight(cfg, measure)
 
 
@@ -410,3 +415,110 @@ class GreenLights:
                 beat()
         self.time = t
         return round((t - cfg.begin) / self._dt)
+
+
+class SumoRLLights:
+    """sumo-rl 1.4.5's light driving (sumo_bridge.env.sumorl): per light its TrafficSignal's state
+    (green_phase, is_yellow, time_since_last_phase_change, next_action_time), its program of
+    greens (60 s) and pair yellows installed at start, states set with setRedYellowGreenState.
+
+    A decision at t sets each light's next green when it differs and the light has shown its
+    green for yellow + min green s (the yellow at once), else re-sets its green; SUMO then runs to
+    t + Δ, the yellows turning green after Y s (sumo-rl's per-second update, in two calls: t + Y,
+    t + Δ; with Y = 0 a light stays in its yellow, as sumo-rl's does). `fixed` plans: the net's
+    programs run, nothing is set (sumo-rl's fixed_ts). The run ends once t >= end.
+    """
+
+    def __init__(self, cfg: RunConfig, measure):
+        self.cfg = cfg
+        self.time = cfg.begin
+        self.truncated = False
+        self.events: dict[str, object] = {}
+        self.plans = cfg.plans
+        n = len(self.plans)
+        self.switches = [0] * n
+        self.green = [0] * n
+        self.since = [0] * n
+        self._yellow = [False] * n
+        self._fixed = bool(self.plans[0].fixed)
+        self.measure = measure
+        measure.lights = self  # the measurement reads green and since
+
+    def start(self, advance: bool) -> bool:
+        tl = libsumo.trafficlight
+        self.time = libsumo.simulation.getTime()
+        if not advance:
+            return False
+        ids = list(tl.getIDList())
+        order = [p.tls_id for p in self.plans]
+        if ids != order:
+            raise ValueError(f"sumo-rl plans: lights {order} differ from the net's {ids}")
+        y = float(self.cfg.yellow_s)
+        for p in self.plans:
+            logic = tl.getAllProgramLogics(p.tls_id)[0]
+            states = [ph.state for ph in logic.phases]
+            lanes = tuple(dict.fromkeys(tl.getControlledLanes(p.tls_id)))
+            greens = states[: len(states) // 2] if p.fixed else sumo_rl_greens(states)
+            if tuple(greens) != p.greens or lanes != p.lanes:
+                raise ValueError(f"light {p.tls_id!r}: the running net's greens or lanes differ "
+                                 "from the plan read from the net file")  # fmt: skip
+            if p.fixed:
+                continue
+            phases = [tl.Phase(60, g) for g in p.greens]
+            phases += [tl.Phase(y, s) for s in p.yellow_states]
+            logic.type = 0
+            logic.phases = phases
+            tl.setProgramLogic(p.tls_id, logic)
+            tl.setRedYellowGreenState(p.tls_id, p.greens[0])
+        self.measure.bind()
+        return True
+
+    def advance(self, actions: int | bytes | Sequence[int], ticks: int) -> bool:
+        cfg = self.cfg
+        if self.time >= cfg.end:
+            return False
+        if (cfg.max_ticks is not None and ticks >= cfg.max_ticks) or (
+            cfg.max_time is not None and self.time >= cfg.max_time
+        ):
+            self.truncated = True
+            return False
+        t, delta, y = self.time, cfg.decision_interval, int(cfg.yellow_s)
+        step, now = libsumo.simulationStep, libsumo.simulation.getTime
+        if self._fixed:
+            step(t + delta)
+            self.time = now()
+            return True
+        set_state = libsumo.trafficlight.setRedYellowGreenState
+        codes = actions_of(actions, len(self.plans))
+        for i, (p, a) in enumerate(zip(self.plans, codes, strict=True)):
+            if a == LEAVE_LIGHT:
+                a = self.green[i]
+            if not 0 <= a < len(p.greens):
+                raise ValueError(f"actions[{i}]: light {p.tls_id!r} has no green {a}")
+            if a == self.green[i] or self.since[i] < y + p.min_green:
+                set_state(p.tls_id, p.greens[self.green[i]])
+            else:
+                set_state(p.tls_id, p.yellow_states[yellow_index(self.green[i], a, len(p.greens))])
+                self.green[i] = a
+                self._yellow[i] = True
+                self.since[i] = 0
+                self.switches[i] += 1
+        if y > 0 and any(self._yellow):  # sumo-rl: green once time_since == yellow_time
+            step(t + y)
+            for i, p in enumerate(self.plans):
+                if self._yellow[i] and self.since[i] == 0:
+                    set_state(p.tls_id, p.greens[self.green[i]])
+                    self._yellow[i] = False
+        step(t + delta)
+        self.time = now()
+        self.since = [s + delta for s in self.since]
+        return True
+
+    def weather(self, t: float) -> bool:
+        return _weather(self.cfg, t, self.cfg.begin)
+
+    def shown(self) -> list[int]:
+        return self.green
+
+    def run_to_end(self, beat: Callable[[], None] | None = None) -> int:
+        raise ValueError("sumo-rl runs are stepped by their environment, not run bare")

@@ -32,6 +32,7 @@ from __future__ import annotations
 import functools
 import itertools
 import os
+import struct
 
 from sumo_bridge._libsumo import libsumo
 from sumo_bridge.delay import read_schedule, resco_metrics
@@ -54,8 +55,11 @@ _VEHICLE_READS = tuple(
 )
 
 
-def make_measure(cfg: RunConfig) -> DirectionMeasure | LaneMeasure:
-    """The run's measurement: a network's (`cfg.plans`) or the paper junction's."""
+def make_measure(cfg: RunConfig) -> DirectionMeasure | LaneMeasure | SumoRLMeasure:
+    """The run's measurement: sumo-rl's (light policy "sumo-rl"), a network's (`cfg.plans`) or
+    the paper junction's."""
+    if cfg.light_policy == "sumo-rl":
+        return SumoRLMeasure(cfg)
     return LaneMeasure(cfg) if cfg.plans else DirectionMeasure(cfg)
 
 
@@ -364,3 +368,82 @@ class LaneMeasure(_Backlog):
 @functools.lru_cache(maxsize=4)
 def _schedule(stamps: tuple[tuple[str, float], ...]) -> dict[str, tuple[str, float]]:
     return read_schedule([path for path, _ in stamps])
+
+
+_N, _HALT, _LEN = (_C.LAST_STEP_VEHICLE_NUMBER, _C.LAST_STEP_VEHICLE_HALTING_NUMBER,
+                   _C.LAST_STEP_LENGTH)  # fmt: skip
+_SUMO_RL_VARS = (_N, _HALT, _LEN, _IDS)
+_SUMO_RL_CELL = struct.Struct("<2i4d")  # layouts.SUMO_RL_LANE
+_SUMO_RL_HEAD = struct.Struct("<di")
+
+
+class SumoRLMeasure:
+    """sumo-rl 1.4.5's measures of each light at each decision (sumo_bridge.layouts.SumoRLBatch),
+    read through lane subscriptions (vehicle number, halting number, mean length, vehicle ids);
+    per vehicle only what a plan asks for: sumo-rl's accumulated waiting time bookkeeping
+    (TrafficSignal.get_accumulated_waiting_time_per_lane, one dict over all lights, updated at every
+    decision from the first, as sumo-rl's info does), and speed / allowed speed."""
+
+    def __init__(self, cfg: RunConfig):
+        from sumo_bridge.layouts import sumo_rl_dtype
+
+        self.plans = cfg.plans
+        L = len(self.plans)
+        self.N = max(len(p.lanes) for p in self.plans)
+        self.buf = bytearray(sumo_rl_dtype(L, self.N).itemsize)
+        self._lights_at = _SUMO_RL_HEAD.size
+        self._cells_at = self._lights_at + 3 * 4 * L
+        self._light_ints = struct.Struct(f"<{3 * L}i")
+        self.vehicles: dict[str, dict[str, float]] = {}  # sumo-rl's env.vehicles
+        self.length: dict[str, float] = {}
+        self.lights = None  # the SumoRLLights driving the run (it sets this)
+
+    def bind(self) -> None:
+        lane = libsumo.lane
+        every = dict.fromkeys(ln for p in self.plans for ln in (*p.lanes, *p.out_lanes))
+        for ln in every:
+            self.length[ln] = lane.getLength(ln)
+            lane.subscribe(ln, _SUMO_RL_VARS)
+
+    def __call__(self, t: float, tick: int, weather: bool, phase: list[int]) -> bytes:
+        res = libsumo.lane.getAllSubscriptionResults()
+        veh = libsumo.vehicle
+        get_lane, get_acc = veh.getLaneID, veh.getAccumulatedWaitingTime
+        get_speed, get_allowed = veh.getSpeed, veh.getAllowedSpeed
+        books = self.vehicles
+        buf, pack, cells = self.buf, _SUMO_RL_CELL.pack_into, self._cells_at
+        out = []
+        for light, p in enumerate(self.plans):
+            at = cells + light * self.N * _SUMO_RL_CELL.size
+            for n, ln in enumerate(p.lanes):
+                r = res[ln]
+                wait = ratio = 0.0
+                if p.wait and (
+                    tick > 1 or p.wait_from_reset
+                ):  # sumo-rl's bookkeeping, literally (its sums in its order)
+                    for v in r[_IDS]:
+                        v_lane, acc = get_lane(v), get_acc(v)
+                        book = books.get(v)
+                        if book is None:
+                            books[v] = {v_lane: acc}
+                        else:
+                            book[v_lane] = acc - sum([book[x] for x in book if x != v_lane])
+                        wait += books[v][v_lane]
+                if p.speed:
+                    for v in r[_IDS]:
+                        ratio += get_speed(v) / get_allowed(v)
+                pack(buf, at + n * _SUMO_RL_CELL.size, r[_N], r[_HALT], r[_LEN], self.length[ln],
+                     wait, ratio)  # fmt: skip
+            out.append(sum(res[ln][_N] for ln in p.out_lanes))
+        lights = self.lights
+        assert lights is not None
+        _SUMO_RL_HEAD.pack_into(buf, 0, t, tick)
+        self._light_ints.pack_into(buf, self._lights_at, *lights.green, *lights.since, *out)
+        return bytes(buf)
+
+    def summary(
+        self, outdir: str | None, cfg: RunConfig, ticks: int, end: float, switches: list[int]
+    ) -> tuple[dict[str, float], dict[str, dict[str, float]]]:
+        """(no truth: sumo-rl runs write no outputs; per light its switches)."""
+        lights = {p.tls_id: {"switches": float(switches[i])} for i, p in enumerate(cfg.plans)}
+        return {"switches": float(sum(switches))}, lights

@@ -1,7 +1,8 @@
 """Gymnasium and PettingZoo environments over the bridge's worker pool (docs/env.md).
 
     parallel_env(name=None, disturbances="S0", **options) -> PettingZoo ParallelEnv
-    env(...) -> the AEC form;  gym_env(...) -> a Gymnasium Env (one-light scenarios)
+    env(...) -> the AEC form;  gym_env(...) -> a Gymnasium Env (one light; or all lights jointly)
+    gymnasium.make("aifjax-traffic/<map>-v0", **options): RESCO's eight maps
 
 `name`: "resco/<map>" (RESCO's eight maps); or `net_file` and `route_file` (a user's, with
 sumo-rl's conventions: sumo_bridge.env.sumorl). Options keep sumo-rl 1.4.5's names
@@ -30,6 +31,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from sumo_bridge.env.gym import NAMESPACE, SumoGymEnv, register_maps
 from sumo_bridge.env.options import EnvError, EnvOptions, make_options
 from sumo_bridge.env.parallel import SumoParallelEnv
 from sumo_bridge.env.ticks import LightInfo, LightTick, SumoRLTick
@@ -48,12 +50,31 @@ def parallel_env(name: str | None = None, disturbances: str = "S0", **options: A
     return SumoParallelEnv(make_options(name, disturbances, dict(options)))
 
 
+def env(name: str | None = None, disturbances: str = "S0", **options: Any):
+    """The AEC form of `parallel_env` (PettingZoo's parallel_to_aec), as `sumo_rl.env`."""
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(parallel_env(name, disturbances, **options))
+
+
+def gym_env(name: str | None = None, disturbances: str = "S0", **options: Any) -> SumoGymEnv:
+    """A Gymnasium Env: one light's own spaces, or every light jointly (sumo_bridge.env.gym)."""
+    return SumoGymEnv(make_options(name, disturbances, dict(options)))
+
+
+register_maps()  # the Gymnasium ids NAMESPACE/<map>-v0
+
+
 __all__ = [
+    "NAMESPACE",
     "EnvError",
     "EnvOptions",
     "LightInfo",
     "LightTick",
+    "SumoGymEnv",
     "SumoParallelEnv",
     "SumoRLTick",
+    "env",
+    "gym_env",
     "parallel_env",
 ]

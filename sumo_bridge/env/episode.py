@@ -39,7 +39,7 @@ class Episode:
             from sumo_bridge.env.sumorl import SumoRLPool, light_infos
 
             self.pool: SumoPool = SumoRLPool(self.scenario, opts)
-            self.infos = light_infos(self.pool.plans, opts)
+            self.infos = light_infos(self.pool.plans, opts, float(self.scenario.signals.yellow_s))
         else:
             self.pool = SumoPool(self.scenario, workers=1, timeout_s=opts.timeout_s,
                                  trip_outputs=False)  # fmt: skip

@@ -1,11 +1,14 @@
 """sumo_bridge.env: the PettingZoo parallel environment on RESCO's maps (real SUMO, short
 episodes), its seeding, its errors, and that it leaves no process or folder behind."""
 
+import gymnasium
 import numpy as np
 import pytest
-from pettingzoo.test import parallel_api_test
+from gymnasium.utils.env_checker import check_env
+from pettingzoo.test import api_test, parallel_api_test
 
-from sumo_bridge.env import EnvError, parallel_env
+from sumo_bridge.env import EnvError, gym_env, parallel_env
+from sumo_bridge.env import env as aec_env
 
 
 def _random_episode(env, seed, steps=None):
@@ -76,5 +79,58 @@ def test_parallel_env__bad_input_is_named(no_orphans):
             env.step({a: 0 for a in env.agents})
         with pytest.raises(EnvError, match="after the episode ended"):
             env.step({agent: 0})
+    finally:
+        env.close()
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning:pettingzoo.test")  # its notes on mixed spaces
+def test_env__aec_form_passes_pettingzoo_api_test(no_orphans):
+    env = aec_env("resco/cologne3", num_seconds=60)
+    try:
+        api_test(env, num_cycles=10)
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("name", ["cologne1", "cologne3"])
+def test_gym_env__registered_ids_pass_check_env(name, no_orphans):
+    env = gymnasium.make(f"aifjax-traffic/{name}-v0", num_seconds=60)
+    try:
+        check_env(env.unwrapped)
+        obs, _ = env.reset(seed=2)
+        obs, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+        assert env.observation_space.contains(obs) and isinstance(reward, float)
+        assert not terminated and not truncated
+    finally:
+        env.close()
+
+
+def test_gym_env__joint_actions_are_checked(no_orphans):
+    env = gym_env("resco/cologne3", num_seconds=20)
+    try:
+        env.reset(seed=0)
+        with pytest.raises(EnvError, match="one green per light"):
+            env.step([0, 0])
+    finally:
+        env.close()
+
+
+def test_parallel_env__padded_spaces_are_identical_with_masks(no_orphans):
+    env = parallel_env("resco/cologne3", num_seconds=30, padded=True)
+    try:
+        obs, infos = env.reset(seed=1)
+        first = env.possible_agents[0]
+        for a in env.possible_agents:
+            assert env.observation_space(a) == env.observation_space(first)
+            assert env.action_space(a) == env.action_space(first)
+        masks = [infos[a]["action_mask"] for a in env.possible_agents]
+        assert sorted(int(m.sum()) for m in masks) == [3, 4, 4]
+        for a in env.possible_agents:
+            assert env.observation_space(a).contains(obs[a])
+        small = next(a for a, m in zip(env.possible_agents, masks, strict=True) if m.sum() == 3)
+        with pytest.raises(EnvError, match=r"\[0, 3\)"):
+            env.step({a: 3 for a in env.possible_agents})
+        obs, *_ = env.step({a: 0 for a in env.possible_agents})
+        assert obs[small][3] == 0.0  # the padded green of the one-hot
     finally:
         env.close()
