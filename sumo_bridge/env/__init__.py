@@ -35,6 +35,7 @@ from sumo_bridge.env.gym import NAMESPACE, SumoGymEnv, register_maps
 from sumo_bridge.env.options import EnvError, EnvOptions, make_options
 from sumo_bridge.env.parallel import SumoParallelEnv
 from sumo_bridge.env.ticks import LightInfo, LightTick, SumoRLTick
+from sumo_bridge.env.vector import SumoVectorEnv, SumoVectorParallelEnv, vector_env
 
 
 def parallel_env(name: str | None = None, disturbances: str = "S0", **options: Any):
@@ -74,7 +75,10 @@ __all__ = [
     "SumoGymEnv",
     "SumoParallelEnv",
     "SumoRLTick",
+    "SumoVectorEnv",
+    "SumoVectorParallelEnv",
     "env",
     "gym_env",
     "parallel_env",
+    "vector_env",
 ]

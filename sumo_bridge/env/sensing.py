@@ -13,6 +13,28 @@ from typing import Any
 
 import numpy as np
 
+_DRAWS: dict[tuple[int, bool], Any] = {}  # (lights, occlusion) -> the jitted draw, shared
+
+
+def _draw(lights: int, occlusion: bool) -> Any:
+    """The jitted draw of every light's noisy lane counts (compiled once per shape)."""
+    key = (lights, occlusion)
+    if key not in _DRAWS:
+        import jax
+
+        from traffic_control.sensor import SensorConfig, observe_lanes, tick_keys
+
+        cfg = SensorConfig(occlusion=occlusion)
+
+        def draw(root, tick, obs, heavy, weather):
+            keys = jax.random.split(tick_keys(root, tick)[0], lights)
+            return jax.vmap(lambda k, o, h: observe_lanes(k, o, h, weather, cfg, True))(
+                keys, obs, heavy
+            )
+
+        _DRAWS[key] = jax.jit(draw)
+    return _DRAWS[key]
+
 
 class Sensing:
     """Noisy (queue, approach, count, out_queue) of every light of one simulation at one tick."""
@@ -21,19 +43,9 @@ class Sensing:
         import jax
 
         from traffic_control.network import LaneObs
-        from traffic_control.sensor import SensorConfig, observe_lanes, tick_keys
 
-        d = scenario.disturbances
-        cfg = SensorConfig(occlusion=bool(d.occlusion))
         self._jax = jax
-
-        def draw(root, tick, obs, heavy, weather):
-            keys = jax.random.split(tick_keys(root, tick)[0], lights)
-            return jax.vmap(lambda k, o, h: observe_lanes(k, o, h, weather, cfg, True))(
-                keys, obs, heavy
-            )
-
-        self._draw = jax.jit(draw)
+        self._draw = _draw(lights, bool(scenario.disturbances.occlusion))
         self._obs = LaneObs
 
     def __call__(self, seed: int, tick: int, fields: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -41,5 +53,5 @@ class Sensing:
         jax = self._jax
         obs = self._obs(**{f: fields[f] for f in self._obs._fields})
         noisy = self._draw(jax.random.key(seed), tick, obs, fields["heavy"], fields["weather"])
-        return {f: np.asarray(getattr(noisy, f)) for f in ("queue", "approach", "count",
-                                                           "out_queue")}  # fmt: skip
+        fields_out = ("queue", "approach", "count", "out_queue")
+        return {f: np.asarray(getattr(noisy, f)) for f in fields_out}
