@@ -204,9 +204,20 @@ class JointPosterior(NamedTuple):
     marginals: tuple[Array, ...]  # (T, S_f) q(s_f,t | o_{1:T}) per factor
 
 
-def joint_transitions(st: mdp.Structure, model: mdp.DiscreteModel, action: Array) -> Array:
+def _structure(model: mdp.DiscreteModel, structure: mdp.Structure | None) -> mdp.Structure:
+    st = getattr(model, "structure", None) if structure is None else structure
+    if not isinstance(st, mdp.Structure):
+        raise ValueError("the model carries no Structure: pass structure= (its sizes and deps)")
+    return st
+
+
+def joint_transitions(
+    model: mdp.DiscreteModel, action: Array, *, structure: mdp.Structure | None = None
+) -> Array:
     """(N, N) joint transition matrix of a categorical POMDP under action (C,): the product of
-    every factor's B_f[u](s[b_deps[f]], s'_f) over the joint states (C order)."""
+    every factor's B_f[u](s[b_deps[f]], s'_f) over the joint states (C order). ``structure``
+    defaults to the model's own."""
+    st = _structure(model, structure)
     n_f = len(st.num_states)
     now = "abcdefghijklm"[:n_f]
     nxt = "nopqrstuvwxyz"[:n_f]
@@ -219,9 +230,12 @@ def joint_transitions(st: mdp.Structure, model: mdp.DiscreteModel, action: Array
     return joint.reshape(n, n)
 
 
-def joint_log_lik(st: mdp.Structure, model: mdp.DiscreteModel, obs) -> Array:
+def joint_log_lik(
+    model: mdp.DiscreteModel, obs, *, structure: mdp.Structure | None = None
+) -> Array:
     """(N,) log p(o | s) over the joint states of one outcome per modality (categorical or
     Gaussian modalities, as ``aifjax.mdp.infer_states`` takes them)."""
+    st = _structure(model, structure)
     n_f = len(st.num_states)
     total = jnp.zeros(st.num_states, jnp.asarray(model.initial[0]).dtype)
     for a, deps, o in zip(model.likelihoods, st.a_deps, obs, strict=True):
@@ -237,12 +251,12 @@ def joint_log_lik(st: mdp.Structure, model: mdp.DiscreteModel, obs) -> Array:
 
 
 def smooth_discrete(
-    st: mdp.Structure,
     model: mdp.DiscreteModel,
     obs: Array,
     actions: Array,
     *,
     max_states: int = 4096,
+    structure: mdp.Structure | None = None,
 ) -> JointPosterior:
     """Exact smoothing of a categorical POMDP over the joint of its factors (where small).
 
@@ -254,7 +268,9 @@ def smooth_discrete(
       obs: (T, M) int outcomes (categorical modalities; or a tuple over modalities of (T,) or
         (T, O) arrays, where some are Gaussian).
       actions: (T-1, C) int actions between consecutive outcomes.
+      structure: the model's ``Structure`` (default: the model's own).
     """
+    st = _structure(model, structure)
     n = math.prod(st.num_states)
     if n > max_states:
         raise ValueError(
@@ -270,9 +286,9 @@ def smooth_discrete(
             f"actions must have shape (T-1, C) = {(t_len - 1, len(st.num_controls))}, got "
             f"{np.shape(actions)}"
         )
-    ll = jax.vmap(lambda *o: joint_log_lik(st, model, o))(*per_modality)  # (T, N)
+    ll = jax.vmap(lambda *o: joint_log_lik(model, o, structure=st))(*per_modality)  # (T, N)
     acts = jnp.asarray(actions, jnp.int32)
-    trans = jax.vmap(lambda a: joint_transitions(st, model, a))(acts)  # (T-1, N, N)
+    trans = jax.vmap(lambda a: joint_transitions(model, a, structure=st))(acts)  # (T-1, N, N)
     initial = model.initial[0]
     for d in model.initial[1:]:
         initial = jnp.multiply.outer(initial, d)
