@@ -60,8 +60,8 @@ class Equality:
     agents: int
     obs_max_diff: float
     reward_max_diff: dict[str, float]  # per reward name
-    ours_s: float  # wall time of this environment's episode
-    sumo_rl_s: float  # of sumo-rl's (in its subprocess, start-up excluded)
+    ours_s: float  # wall time of this environment's steps (after its reset), all four rewards
+    sumo_rl_s: float  # of sumo-rl's steps (in its subprocess), the other rewards read too
 
     @property
     def worst(self) -> float:
@@ -86,9 +86,9 @@ def ours(kwargs: dict, reward: str, actions: list[dict[str, int]], seed: int):
         return values[reward]
 
     env = parallel_env(**kwargs, sumo_seed=seed, reward_fn=record, observation_fn="sumo-rl")
-    t0 = time.perf_counter()
     try:
         obs, _ = env.reset(seed=seed)
+        t0 = time.perf_counter()
         observations = [obs]
         rewards: dict[str, list] = {name: [] for name in REWARD_NAMES}
         for act in actions:
@@ -100,9 +100,10 @@ def ours(kwargs: dict, reward: str, actions: list[dict[str, int]], seed: int):
             for name in REWARD_NAMES:
                 rewards[name].append({a: v[name] for a, v in zip(env.possible_agents, seen,
                                                                  strict=True)})  # fmt: skip
+        wall = time.perf_counter() - t0
     finally:
         env.close()
-    return observations, rewards, time.perf_counter() - t0
+    return observations, rewards, wall
 
 
 def agent_sizes(kwargs: dict) -> dict[str, int]:
@@ -142,8 +143,8 @@ def _reference_main(spec_path: str, out_path: str) -> None:
     spec = json.loads(Path(spec_path).read_text())
     env = sumo_rl.parallel_env(**spec["kwargs"], sumo_seed=spec["seed"], reward_fn=spec["reward"],
                                sumo_warnings=False)  # fmt: skip
-    t0 = time.perf_counter()
     obs, _ = env.reset(seed=spec["seed"])
+    t0 = time.perf_counter()
     base = env.unwrapped.env
     observations = [{a: o.tolist() for a, o in obs.items()}]
     rewards: dict[str, list] = {name: [] for name in REWARD_NAMES}

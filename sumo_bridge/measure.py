@@ -370,19 +370,23 @@ def _schedule(stamps: tuple[tuple[str, float], ...]) -> dict[str, tuple[str, flo
     return read_schedule([path for path, _ in stamps])
 
 
-_N, _HALT, _LEN = (_C.LAST_STEP_VEHICLE_NUMBER, _C.LAST_STEP_VEHICLE_HALTING_NUMBER,
-                   _C.LAST_STEP_LENGTH)  # fmt: skip
-_SUMO_RL_VARS = (_N, _HALT, _LEN, _IDS)
 _SUMO_RL_CELL = struct.Struct("<2i4d")  # layouts.SUMO_RL_LANE
 _SUMO_RL_HEAD = struct.Struct("<di")
 
 
+def _raw(domain: str, name: str):
+    """libsumo's extension function `<domain>_<name>` (its Python wrapper forwards to it)."""
+    return getattr(_RAW, f"{domain}_{name}", getattr(getattr(libsumo, domain), name))
+
+
 class SumoRLMeasure:
     """sumo-rl 1.4.5's measures of each light at each decision (sumo_bridge.layouts.SumoRLBatch),
-    read through lane subscriptions (vehicle number, halting number, mean length, vehicle ids);
-    per vehicle only what a plan asks for: sumo-rl's accumulated waiting time bookkeeping
-    (TrafficSignal.get_accumulated_waiting_time_per_lane, one dict over all lights, updated at every
-    decision from the first, as sumo-rl's info does), and speed / allowed speed."""
+    read with libsumo's extension getters per lane (vehicle number, halting number, mean length;
+    the vehicle ids only when a reward needs them), measured cheaper than lane subscriptions
+    (docs/env.md: `python -m benchmarks.env_equality --reads`). Per vehicle only what a plan asks
+    for: sumo-rl's accumulated waiting time bookkeeping (its TrafficSignal's
+    get_accumulated_waiting_time_per_lane, one dict over all lights, updated at every decision
+    from the first, as sumo-rl's info does), and speed / allowed speed."""
 
     def __init__(self, cfg: RunConfig):
         from sumo_bridge.layouts import sumo_rl_dtype
@@ -397,31 +401,29 @@ class SumoRLMeasure:
         self.vehicles: dict[str, dict[str, float]] = {}  # sumo-rl's env.vehicles
         self.length: dict[str, float] = {}
         self.lights = None  # the SumoRLLights driving the run (it sets this)
+        lane_reads = ("VehicleNumber", "HaltingNumber", "Length", "VehicleIDs")
+        self._lane_reads = tuple(_raw("lane", f"getLastStep{x}") for x in lane_reads)
+        vehicle_reads = ("LaneID", "AccumulatedWaitingTime", "Speed", "AllowedSpeed")
+        self._vehicle_reads = tuple(_raw("vehicle", f"get{x}") for x in vehicle_reads)
 
     def bind(self) -> None:
-        lane = libsumo.lane
         every = dict.fromkeys(ln for p in self.plans for ln in (*p.lanes, *p.out_lanes))
         for ln in every:
-            self.length[ln] = lane.getLength(ln)
-            lane.subscribe(ln, _SUMO_RL_VARS)
+            self.length[ln] = libsumo.lane.getLength(ln)
 
     def __call__(self, t: float, tick: int, weather: bool, phase: list[int]) -> bytes:
-        res = libsumo.lane.getAllSubscriptionResults()
-        veh = libsumo.vehicle
-        get_lane, get_acc = veh.getLaneID, veh.getAccumulatedWaitingTime
-        get_speed, get_allowed = veh.getSpeed, veh.getAllowedSpeed
+        number, halting, mean_length, ids_of = self._lane_reads
+        get_lane, get_acc, get_speed, get_allowed = self._vehicle_reads
         books = self.vehicles
         buf, pack, cells = self.buf, _SUMO_RL_CELL.pack_into, self._cells_at
         out = []
         for light, p in enumerate(self.plans):
             at = cells + light * self.N * _SUMO_RL_CELL.size
             for n, ln in enumerate(p.lanes):
-                r = res[ln]
                 wait = ratio = 0.0
-                if p.wait and (
-                    tick > 1 or p.wait_from_reset
-                ):  # sumo-rl's bookkeeping, literally (its sums in its order)
-                    for v in r[_IDS]:
+                ids = ids_of(ln) if p.wait or p.speed else ()
+                if p.wait and (tick > 1 or p.wait_from_reset):  # sumo-rl's bookkeeping, literally
+                    for v in ids:
                         v_lane, acc = get_lane(v), get_acc(v)
                         book = books.get(v)
                         if book is None:
@@ -430,11 +432,11 @@ class SumoRLMeasure:
                             book[v_lane] = acc - sum([book[x] for x in book if x != v_lane])
                         wait += books[v][v_lane]
                 if p.speed:
-                    for v in r[_IDS]:
+                    for v in ids:
                         ratio += get_speed(v) / get_allowed(v)
-                pack(buf, at + n * _SUMO_RL_CELL.size, r[_N], r[_HALT], r[_LEN], self.length[ln],
-                     wait, ratio)  # fmt: skip
-            out.append(sum(res[ln][_N] for ln in p.out_lanes))
+                pack(buf, at + n * _SUMO_RL_CELL.size, number(ln), halting(ln), mean_length(ln),
+                     self.length[ln], wait, ratio)  # fmt: skip
+            out.append(sum(number(ln) for ln in p.out_lanes))
         lights = self.lights
         assert lights is not None
         _SUMO_RL_HEAD.pack_into(buf, 0, t, tick)
