@@ -4,7 +4,8 @@
     env(...) -> the AEC form;  gym_env(...) -> a Gymnasium Env (one light; or all lights jointly)
     gymnasium.make("aifjax-traffic/<map>-v0", **options): RESCO's eight maps
 
-`name`: "resco/<map>" (RESCO's eight maps); or `net_file` and `route_file` (a user's, with
+`name`: "resco/<map>" (RESCO's eight maps), "paper" (the paper's junction,
+sumo_bridge.env.junction), any scenario file; or `net_file` and `route_file` (a user's, with
 sumo-rl's conventions: sumo_bridge.env.sumorl). Options keep sumo-rl 1.4.5's names
 (sumo_bridge.env.options.EnvOptions).
 

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from sumo_bridge.env.junction import green_of, junction_info, junction_tick
 from sumo_bridge.env.options import EnvError, EnvOptions, lane_facts, net_file_of, scenario_of
 from sumo_bridge.env.ticks import MIN_GAP, VEHICLE_LENGTH, LightInfo, LightTick, SumoRLTick
 from sumo_bridge.pool import SumoPool
@@ -32,10 +33,15 @@ class Episode:
     def __init__(self, opts: EnvOptions):
         self.opts = opts
         self.scenario = scenario_of(opts)
-        if self.scenario.signals is None:
-            raise EnvError("the paper junction is not yet an environment; use a network map")
+        self.junction = self.scenario.signals is None
         self.sumo_rl = opts.mode == "sumo-rl"
-        if self.sumo_rl:
+        self.end = float(self.scenario.simulation.end)
+        if self.junction:
+            self.pool = SumoPool(self.scenario, workers=1, timeout_s=opts.timeout_s,
+                                 trip_outputs=False, max_time=self.end)  # fmt: skip
+            self.infos = (junction_info(self.scenario, self.pool.files.net_file, opts),)
+            self.action_phases = tuple(self.scenario.signal.action_phases)
+        elif self.sumo_rl:
             from sumo_bridge.env.sumorl import SumoRLPool, light_infos
 
             self.pool: SumoPool = SumoRLPool(self.scenario, opts)
@@ -46,12 +52,12 @@ class Episode:
             self.infos = _project_infos(self.pool.plans, self.scenario, opts)
         self.agents = tuple(info.tls_id for info in self.infos)
         self.delta = float(self.scenario.simulation.decision_interval)
-        self.end = float(self.scenario.simulation.end)
         self.sensing = None
         if not self.sumo_rl and self.scenario.disturbances.noise:
-            from sumo_bridge.env.sensing import Sensing  # JAX, in this process only
+            from sumo_bridge.env.sensing import JunctionSensing, Sensing  # JAX, here only
 
-            self.sensing = Sensing(self.scenario, len(self.agents))
+            self.sensing = (JunctionSensing(self.scenario) if self.junction
+                            else Sensing(self.scenario, len(self.agents)))  # fmt: skip
         self.seed: int | None = None
         self.live = False  # a run is in the worker
         self.over = True  # the episode has ended (or never started)
@@ -63,9 +69,13 @@ class Episode:
 
     def reset(self, seed: int) -> list[LightTick | SumoRLTick]:
         self._finish()
-        start = {} if self.sumo_rl else {"detection_m": self.opts.detection_m}
-        if self.opts.fixed_ts and not self.sumo_rl:
-            start["light_policy"] = "program"
+        start: dict[str, Any] = {}
+        if self.junction:
+            start = {"initial_phase": None} if self.opts.fixed_ts else {}
+        elif not self.sumo_rl:
+            start = {"detection_m": self.opts.detection_m}
+            if self.opts.fixed_ts:
+                start["light_policy"] = "program"
         self.seed = int(seed)
         batch = self._checked(self.pool.start([self.seed], **start))
         self.live, self.over = True, False
@@ -78,11 +88,13 @@ class Episode:
         if self.over:
             raise EnvError("step() after the episode ended (or before reset()); call reset()")
         codes = np.asarray(actions, np.int64).reshape(1, -1)
+        if self.junction:
+            codes = np.asarray(self.action_phases, np.int64)[codes]
         if self.opts.fixed_ts:
             codes = np.full_like(codes, LEAVE_LIGHT)
         batch = self._checked(self.pool.tick(codes.astype(np.int32)))
         ticks = self._ticks(batch, first=False)
-        if self.time >= self.end - 1e-9:
+        if self.time >= self.end - 1e-9 or not self.live:
             self.over = True
             self._finish()
         return ticks, self.over
@@ -113,6 +125,8 @@ class Episode:
             if isinstance(result, RunFailure):
                 raise EnvError(f"{self._where()}: the simulation failed twice (its worker died "
                                f"or raised): {result.error}")  # fmt: skip
+            if self.junction and batch.tick[0] > 0:  # its network emptied: the episode is over
+                return batch
             raise EnvError(f"{self._where()}: the run ended before the episode's end "
                            f"({self.end} s)")  # fmt: skip
         return batch
@@ -125,6 +139,8 @@ class Episode:
             from sumo_bridge.env.sumorl import sumo_rl_ticks
 
             return sumo_rl_ticks(batch, self.infos)
+        if self.junction:
+            return [self._junction_tick(batch, first)]
         phase = batch.phase[0]
         changed = (phase != self._green) & ~first
         self._since = np.where(changed, self.delta, self._since + (0.0 if first else self.delta))
@@ -142,6 +158,14 @@ class Episode:
                                  out_queue=np.asarray(fields["out_queue"][light, :k]),
                                  **lanes))  # fmt: skip
         return out
+
+    def _junction_tick(self, batch: Any, first: bool) -> LightTick:
+        green = green_of(int(batch.phase[0, 0]), self.action_phases, int(self._green[0]))
+        since = 0.0 if first else (self.delta if green != self._green[0] else
+                                   self._since[0] + self.delta)  # fmt: skip
+        self._green[0], self._since[0] = green, since
+        count = self.sensing(self.seed or 0, batch) if self.sensing is not None else None
+        return junction_tick(batch, self.infos[0], green, float(since), count)
 
 
 def _project_infos(plans: Any, scenario: Any, opts: EnvOptions) -> tuple[LightInfo, ...]:

@@ -165,11 +165,15 @@ def scenario_of(o: EnvOptions) -> Scenario:
         delta = sc.simulation.decision_interval if o.delta_time is None else int(o.delta_time)
         yellow = sc.signals.yellow_s if (o.yellow_time is None and sc.signals) else (
             o.yellow_time or 0)  # fmt: skip
-    if sc.signals is None:  # the junction: its own light driving
+    if sc.signals is None:  # the junction: its own light driving (sumo_bridge.env.junction)
         if o.mode == "sumo-rl":
             raise EnvError("the paper junction has no sumo-rl conventions (its light has two "
                            "actions over SUMO phases); use conventions='project'")  # fmt: skip
-        return sc
+        if o.yellow_time is not None or o.begin_time is not None:
+            raise EnvError("yellow_time and begin_time are network options; the junction runs "
+                           "its scenario's program from 0 s")  # fmt: skip
+        sim = _replace(sc.simulation, end=begin + seconds, decision_interval=delta)
+        return sc.replace(simulation=sim)
     if delta <= yellow:
         raise EnvError(f"delta_time ({delta} s) must be longer than yellow_time ({yellow} s)")
     sim = _replace(sc.simulation, begin=begin, end=begin + seconds, decision_interval=delta,

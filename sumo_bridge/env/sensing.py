@@ -55,3 +55,25 @@ class Sensing:
         noisy = self._draw(jax.random.key(seed), tick, obs, fields["heavy"], fields["weather"])
         fields_out = ("queue", "approach", "count", "out_queue")
         return {f: np.asarray(getattr(noisy, f)) for f in fields_out}
+
+
+class JunctionSensing:
+    """The junction's noisy direction counts (traffic_control.sensor.observe, SPEC 3)."""
+
+    def __init__(self, scenario: Any):
+        import jax
+
+        from traffic_control.sensor import SensorConfig, observe, tick_keys
+        from traffic_control.types import Measurement
+
+        cfg = SensorConfig(occlusion=bool(scenario.disturbances.occlusion))
+        self._jax, self._measurement = jax, Measurement
+        self._draw = jax.jit(lambda root, tick, m: observe(tick_keys(root, tick)[0], m, cfg).count)
+
+    def __call__(self, seed: int, batch: Any) -> np.ndarray:
+        m = self._measurement(
+            time=batch.time[0], count=batch.count[0, 0], heavy=batch.heavy[0, 0],
+            bus=batch.bus[0, 0], co2=batch.co2[0, 0], idle=batch.idle[0, 0],
+            weather=batch.weather[0],
+        )  # fmt: skip
+        return np.asarray(self._draw(self._jax.random.key(seed), int(batch.tick[0]), m))

@@ -134,3 +134,26 @@ def test_parallel_env__padded_spaces_are_identical_with_masks(no_orphans):
         assert obs[small][3] == 0.0  # the padded green of the one-hot
     finally:
         env.close()
+
+
+def test_parallel_env__paper_junction_with_noisy_counts(no_orphans):
+    clean = parallel_env("paper", num_seconds=150)
+    noisy = parallel_env("paper", "S1", num_seconds=150)
+    try:
+        parallel_api_test(clean, num_cycles=5)
+        runs = []
+        for env, seed in ((clean, 2), (noisy, 2), (noisy, 2)):
+            obs, _ = env.reset(seed=seed)
+            episode = [obs["center"]]
+            while env.agents:
+                obs, *_ = env.step({"center": len(episode) // 4 % 2})
+                episode.append(obs["center"])
+            runs.append(np.stack(episode))
+    finally:
+        clean.close()
+        noisy.close()
+    c, n1, n2 = runs
+    assert c.shape == (15, 7) and np.array_equal(n1, n2)  # first tick at 10 s, then every 10 s
+    assert np.array_equal(c[:, :3], n1[:, :3])  # the same greens (one-hot) and min-green flag
+    density_clean, density_noisy = c[:, 3:5], n1[:, 3:5]  # detected counts / capacity
+    assert (density_noisy <= density_clean + 1e-7).all() and (density_noisy < density_clean).any()
