@@ -2,6 +2,7 @@
 path enumeration, the sequential smoother and pymdp 1.0's exact HMM functions."""
 
 import itertools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -53,6 +54,22 @@ def _numpy_forward_backward(pi, trans, ll):
         else np.zeros((0, s, s))
     )
     return log_ev, alpha, gamma, pairs
+
+
+def _model(built):
+    """make_discrete_model's model with its structure (attached where it returned a pair)."""
+    if isinstance(built, tuple) and len(built) == 2 and isinstance(built[0], mdp.Structure):
+        st, model = built
+        return _WithStructure(*model, structure=st)
+    return built
+
+
+class _WithStructure(NamedTuple):
+    likelihoods: tuple
+    transitions: tuple
+    log_c: tuple
+    initial: tuple
+    structure: mdp.Structure
 
 
 def _random_hmm(seed, s=4, t_len=7, o=3, zeros=True, varying=False):
@@ -179,13 +196,15 @@ def test_smooth_discrete__joint_of_dependent_factors_matches_brute_force():
     a0 = np.moveaxis(rand_stochastic(rng, (2, 3, 4)), -1, 0)  # (O=4, S0=2, S1=3)
     b0 = rand_stochastic(rng, (2, 2, 2), zeros=True)  # (U0, S0, S0')
     b1 = rand_stochastic(rng, (2, 2, 3, 3))  # (U1, S0, S1, S1')
-    st, model = mdp.make_discrete_model(
-        [a0], [b0, b1], a_deps=[(0, 1)], b_deps=[(0,), (0, 1)], b_controls=[(0,), (1,)]
+    model = _model(
+        mdp.make_discrete_model(
+            [a0], [b0, b1], a_deps=[(0, 1)], b_deps=[(0,), (0, 1)], b_controls=[(0,), (1,)]
+        )
     )
     t_len = 4
     obs = rng.integers(0, 4, size=(t_len, 1))
     acts = rng.integers(0, 2, size=(t_len - 1, 2))
-    got = jax.jit(lambda o, a: hmm.smooth_discrete(st, model, o, a))(
+    got = jax.jit(lambda o, a: hmm.smooth_discrete(model, o, a))(
         jnp.asarray(obs), jnp.asarray(acts)
     )
     states = list(itertools.product(range(2), range(3)))
@@ -212,9 +231,11 @@ def test_smooth_discrete__joint_of_dependent_factors_matches_brute_force():
 
 def test_smooth_discrete__refuses_a_joint_too_large():
     b = np.tile(np.eye(8), (1, 1, 1))
-    st, model = mdp.make_discrete_model([np.eye(8)] * 5, [b] * 5)
+    model = _model(mdp.make_discrete_model([np.eye(8)] * 5, [b] * 5))
     with pytest.raises(ValueError, match="max_states"):
-        hmm.smooth_discrete(st, model, jnp.zeros((2, 5), jnp.int32), jnp.zeros((1, 5), jnp.int32))
+        hmm.smooth_discrete(model, jnp.zeros((2, 5), jnp.int32), jnp.zeros((1, 5), jnp.int32))
+    with pytest.raises(ValueError, match="structure"):
+        hmm.smooth_discrete(model[:4], jnp.zeros((2, 5), jnp.int32), jnp.zeros((1, 5), jnp.int32))
 
 
 def test_hmm__bad_shapes_named():
