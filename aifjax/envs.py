@@ -97,11 +97,11 @@ def model_env() -> Env:
         keys = jax.random.split(key, state.shape[0])
         if isinstance(params.obs, GaussianObs):
 
-            def one(k, means, chol, s):
+            def one(k, means, covs, s):
                 z = jax.random.normal(k, means.shape[-1:], means.dtype)
-                return means[s] + chol[s] @ z
+                return means[s] + jnp.linalg.cholesky(covs[s]) @ z
 
-            return jax.vmap(one)(keys, params.obs.means, params.obs.chol, state)
+            return jax.vmap(one)(keys, params.obs.means, params.obs.covs, state)
         return jax.vmap(lambda k, m, s: _draw(k, m[:, s]))(keys, params.obs.matrix, state)
 
     def reset(key: Array, params: Model) -> tuple[Array, Array]:
