@@ -155,9 +155,9 @@ def sophisticated_search(
             idx = jnp.broadcast_to(order[..., None], order.shape + obs.shape[-1:])
             obs_k = jnp.take_along_axis(obs, idx, -2)  # (N, P, K, M)
             prior = tuple(jnp.repeat(x.reshape(-1, x.shape[-1]), k_out, axis=0) for x in nxt)
-            child_qs = jax.vmap(
-                lambda p, o: mdp.infer_states(st, model, p, o, config.num_iter)
-            )(prior, obs_k.reshape(-1, obs_k.shape[-1]))
+            child_qs = jax.vmap(lambda p, o: mdp.infer_states(st, model, p, o, config.num_iter))(
+                prior, obs_k.reshape(-1, obs_k.shape[-1])
+            )
         return _Expansion(neg, slot_live, keep, prob_k, child_qs)
 
     def backward(levels, h):
@@ -176,7 +176,9 @@ def sophisticated_search(
             )
             pi = jax.nn.softmax(gamma * slots, axis=-1)
             value_below = jnp.sum(pi * slots, axis=-1)
-            out[lvl] = e._replace(slot_live=e.slot_live & (pi[:, :num_p] >= config.policy_prune_threshold))
+            out[lvl] = e._replace(
+                slot_live=e.slot_live & (pi[:, :num_p] >= config.policy_prune_threshold)
+            )
             if lvl == 0:
                 root = (pi, v, value_below[0])
         return out, root
