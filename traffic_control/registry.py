@@ -289,6 +289,16 @@ def _builtin() -> Mapping[str, Registration]:
                 network_checkpoint="checkpoints/idqn/{map}.ckpt",
                 detection_m=200.0,
             ),
+            # RESCO's IPPO (RESCO.md 8): an independent actor-critic per light, per map
+            Registration(
+                "ippo",
+                None,
+                network="traffic_control.ippo:make_ippo",
+                network_params="traffic_control.ippo:ippo_params",
+                network_source="checkpoint",
+                network_checkpoint="checkpoints/ippo/{map}/policy.ckpt",
+                detection_m=200.0,
+            ),
         )
     }
 
