@@ -23,7 +23,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from aifjax import mdp
+from aifjax import learning, mdp
 from aifjax.policy import Selection, policy_posterior, select_actions
 from aifjax.types import Array
 
@@ -43,6 +43,9 @@ class DiscreteAgentConfig:
     novelty: bool = False
     lr_a: float = 1.0
     lr_b: float = 1.0
+    lr_c: float = 1.0  # rates of C, D, E learning (state.counts, aifjax.learning.PriorCounts)
+    lr_d: float = 1.0
+    lr_e: float = 1.0
     forget: float = 1.0
 
     def __post_init__(self) -> None:
@@ -62,6 +65,7 @@ class DiscreteState(NamedTuple):
     action: Array  # (C,) int32 last action, -1 before the first
     learned: mdp.Learned  # Dirichlet concentrations (None where not learned)
     step: Array  # () int32
+    counts: learning.PriorCounts | None = None  # C, D, E concentrations (None: not learned)
 
 
 class DiscreteTrace(NamedTuple):
@@ -99,25 +103,33 @@ def make_discrete_agent(
         )
     flags = {"use_utility": config.use_utility, "use_info_gain": config.use_info_gain}
 
-    def init(model: mdp.DiscreteModel, learned: mdp.Learned | None = None) -> DiscreteState:
+    def init(
+        model: mdp.DiscreteModel,
+        learned: mdp.Learned | None = None,
+        counts: learning.PriorCounts | None = None,
+    ) -> DiscreteState:
         if learned is None:
             learned = mdp.Learned((None,) * len(model.likelihoods), (None,) * len(model.initial))
+        initial = learning.apply_prior_counts(model, counts).initial  # D from p_D where learned
         return DiscreteState(
-            prior=tuple(model.initial),
-            posterior=tuple(model.initial),
+            prior=tuple(initial),
+            posterior=tuple(initial),
             action=jnp.full((len(st.num_controls),), -1, jnp.int32),
             learned=learned,
             step=jnp.zeros((), jnp.int32),
+            counts=counts,
         )
 
     def step(
         key: Array, model: mdp.DiscreteModel, state: DiscreteState, obs: Array
     ) -> tuple[DiscreteState, Array, DiscreteTrace]:
-        current = mdp.learned_model(model, state.learned)
+        current = learning.apply_prior_counts(mdp.learned_model(model, state.learned), state.counts)
         qs = mdp.infer_states(st, current, state.prior, obs, config.num_iter)
         novelty = state.learned if config.novelty else None
         terms = mdp.all_policies_efe(st, current, qs, pols, novelty, **flags)
         habit = None if log_habit is None else jnp.asarray(log_habit, terms.g.dtype)
+        if state.counts is not None and state.counts.p_e is not None:
+            habit = learning.log_dirichlet_mean(state.counts.p_e)  # the learned habit replaces E
         q_pi = policy_posterior(terms.g, config.gamma, habit)
         learned = mdp.learn(
             st,
@@ -133,6 +145,11 @@ def make_discrete_agent(
         action, marginals = select_actions(
             key, q_pi, pols, st.num_controls, config.selection, config.alpha
         )
+        if state.counts is not None:  # C and E every step, D at the first (aifjax.learning)
+            rates = {"lr_c": config.lr_c, "lr_d": config.lr_d, "lr_e": config.lr_e}
+            counts = learning.learn_prior_counts(
+                state.counts, obs, qs, q_pi, state.step == 0, **rates, forget=config.forget
+            )
         updated = mdp.learned_model(model, learned)
         new_state = DiscreteState(
             prior=mdp.predict(st, updated, qs, action),
@@ -140,6 +157,7 @@ def make_discrete_agent(
             action=action,
             learned=learned,
             step=state.step + 1,
+            counts=None if state.counts is None else counts,
         )
         trace = DiscreteTrace(state.prior, qs, terms, q_pi, marginals, action)
         return new_state, action, trace

@@ -226,4 +226,76 @@ def learn_initial(seed: int = 0, episodes: int = 5) -> tuple[str, float]:
     return "learn_initial", worst
 
 
-CASES = (rollout_tmaze, rollout_grid_world, exact_hmm, learn_initial)
+def learned_c_e(steps: int = 10, seed: int = 0) -> tuple[str, float]:
+    """T-maze, the agent learning C (every modality), D and E as it acts (``loop.rollout``);
+    pymdp's ``Agent`` then infers through the same outcomes and actions with C = the learned log
+    C and E = the learned habit of each step."""
+    import equinox as eqx
+    from pymdp.agent import Agent
+
+    built = envs.tmaze(cue_validity=0.95, reward_condition=1)
+    model, st = _model(built)
+    p_c0 = (np.ones(5), np.array([1.0, 8.0, 0.5]), np.ones(3))
+    config = DiscreteAgentConfig(depth=2, lr_c=0.5, lr_e=2.0)
+    agent = make_discrete_agent(st, config)
+    p_e0 = np.ones(len(agent.policies))
+    p_d0 = (np.eye(5)[0] * 4.0 + 0.0, np.array([1.0, 1.0]))
+    counts = learning.PriorCounts(
+        p_c=tuple(map(jnp.asarray, p_c0)), p_d=tuple(map(jnp.asarray, p_d0)), p_e=jnp.asarray(p_e0)
+    )
+    state0 = agent.init(model, None, counts)
+    env = envs.discrete_env(st)
+    run = jax.jit(lambda k: loop.rollout(agent, model, env, model, steps, k, agent_state=state0))
+    _, traj = run(jax.random.key(seed))
+
+    def batch(xs):
+        return [jnp.asarray(x)[None] for x in xs]
+
+    pairs = []
+    with PYMDP:
+        theirs = Agent(
+            A=batch(model.likelihoods),
+            B=batch([_pymdp_layout(b) for b in model.transitions]),
+            C=batch([learning.log_dirichlet_mean(jnp.asarray(p)) for p in p_c0]),
+            D=batch([p / p.sum() for p in p_d0]),
+            E=jnp.asarray(p_e0 / p_e0.sum())[None],
+            A_dependencies=[list(d) for d in st.a_deps],
+            B_dependencies=[list(d) for d in st.b_deps],
+            policy_len=config.depth,
+            gamma=config.gamma,
+            num_iter=config.num_iter,
+            action_selection="deterministic",
+        )
+        qs_prev = None
+        for t in range(steps):
+            c = traj.agent.counts if t else None
+            if t:
+                p_c = [np.asarray(p[t - 1]) for p in c.p_c]
+                p_e = np.asarray(c.p_e[t - 1])
+                new_c = batch([learning.log_dirichlet_mean(jnp.asarray(p)) for p in p_c])
+                theirs = eqx.tree_at(
+                    lambda a: (a.C, a.E), theirs, (new_c, jnp.asarray(p_e / p_e.sum())[None])
+                )
+                prior = theirs.update_empirical_prior(traj.action[t - 1][None], qs_prev)
+            else:
+                prior = theirs.D
+            o = [jnp.asarray([[v]]) for v in np.asarray(traj.obs[t])]
+            qs = theirs.infer_states(o, prior)
+            q_pi, _ = theirs.infer_policies(qs)
+            qs_prev = qs
+            pairs += [(traj.trace.posterior[f][t], qs[f][0, -1]) for f in range(2)]
+            pairs.append((traj.trace.q_pi[t], q_pi[0]))
+    # the counts against a numpy recount of what was met
+    obs = np.asarray(traj.obs)
+    for m, p in enumerate(p_c0):
+        want = p + 0.5 * np.eye(len(p))[obs[:, m]].sum(0) * (p > 0)
+        pairs.append((traj.agent.counts.p_c[m][-1], want))
+    pairs.append((traj.agent.counts.p_e[-1], p_e0 + 2.0 * np.asarray(traj.trace.q_pi).sum(0)))
+    for f, p in enumerate(p_d0):
+        pairs.append(
+            (traj.agent.counts.p_d[f][-1], p + np.asarray(traj.trace.posterior[f][0]) * (p > 0))
+        )
+    return "learned_c_e", _worst(pairs)
+
+
+CASES = (rollout_tmaze, rollout_grid_world, exact_hmm, learn_initial, learned_c_e)

@@ -240,9 +240,10 @@ def test_learn_habits__adds_the_policy_posterior():
 def test_learn_prior_counts__first_step_only_for_initial_and_apply():
     from aifjax import mdp
 
-    _, model = mdp.make_discrete_model(
+    built = mdp.make_discrete_model(
         [np.eye(3), np.full((2, 3), 0.5)], [np.tile(np.eye(3), (2, 1, 1))], a_deps=[(0,), (0,)]
     )
+    model = built[1] if isinstance(built[0], mdp.Structure) else built  # formerly (st, model)
     counts = L.PriorCounts(
         p_c=(jnp.ones(3), None), p_d=(jnp.asarray([1.0, 2.0, 1.0]),), p_e=jnp.ones(2)
     )
@@ -260,3 +261,44 @@ def test_learn_prior_counts__first_step_only_for_initial_and_apply():
     np.testing.assert_allclose(applied.log_c[1], model.log_c[1])
     np.testing.assert_allclose(applied.initial[0], np.asarray(first.p_d[0]) / 5.0)
     assert L.apply_prior_counts(model, None) is model
+
+
+def test_discrete_agent__learned_c_d_e_act_as_the_same_fixed_c_d_e():
+    from aifjax import mdp
+    from aifjax.mdp_agent import DiscreteAgentConfig, make_discrete_agent
+
+    rng = np.random.default_rng(9)
+    a = np.swapaxes(rand_stochastic(rng, (3, 4)), 0, 1)  # (O=4, S=3)
+    b = rand_stochastic(rng, (2, 3, 3))
+    built = mdp.make_discrete_model([a], [b])
+    pair = isinstance(built[0], mdp.Structure)  # make_discrete_model's former (st, model)
+    model, st = (built[1], built[0]) if pair else (built, built.structure)
+    config = DiscreteAgentConfig(depth=2, lr_c=0.5, lr_e=2.0, lr_d=1.5)
+    agent = make_discrete_agent(st, config)
+    counts = L.PriorCounts(
+        p_c=(jnp.asarray([1.0, 4.0, 0.5, 2.0]),),
+        p_d=(jnp.asarray([3.0, 1.0, 1.0]),),
+        p_e=jnp.asarray(rng.gamma(2.0, size=len(agent.policies))),
+    )
+    state = agent.init(model, None, counts)
+    np.testing.assert_allclose(state.prior[0], [0.6, 0.2, 0.2])  # D is the mean of p_D
+    step = jax.jit(agent.step)
+    for t, o in enumerate([1, 3, 1]):
+        c = state.counts
+        fixed = make_discrete_agent(st, config, log_habit=L.log_dirichlet_mean(c.p_e))
+        fixed_model = model._replace(log_c=(L.log_dirichlet_mean(c.p_c[0]),))
+        want_state = fixed.init(fixed_model)._replace(prior=state.prior, posterior=state.posterior)
+        want_state = want_state._replace(action=state.action, step=state.step)
+        _, _, want = jax.jit(fixed.step)(jax.random.key(t), fixed_model, want_state, jnp.array([o]))
+        state, _, trace = step(jax.random.key(t), model, state, jnp.array([o]))
+        np.testing.assert_allclose(trace.q_pi, want.q_pi, atol=1e-12)
+        np.testing.assert_allclose(
+            state.counts.p_e, c.p_e + 2.0 * np.asarray(trace.q_pi), rtol=1e-12
+        )
+    np.testing.assert_allclose(state.counts.p_c[0], [1.0, 5.0, 0.5, 2.5])  # lr_c 0.5 per outcome
+    first = counts.p_d[0] + 1.5 * np.asarray(
+        jax.jit(agent.step)(
+            jax.random.key(0), model, agent.init(model, None, counts), jnp.array([1])
+        )[2].posterior[0]
+    )
+    np.testing.assert_allclose(state.counts.p_d[0], first, rtol=1e-12)  # learned at step 0 only
