@@ -21,6 +21,8 @@ Each case returns (name, max |aifjax - pymdp|) over everything it compares:
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -299,3 +301,23 @@ def learned_c_e(steps: int = 10, seed: int = 0) -> tuple[str, float]:
 
 
 CASES = (rollout_tmaze, rollout_grid_world, exact_hmm, learn_initial, learned_c_e)
+
+
+def cases() -> list[tuple[str, Callable[[int, int | None], dict[str, float]]]]:
+    """These comparisons as ``perf.pymdp_examples`` cases: (name, run(seed, steps or None) ->
+    {what was compared: max |aifjax - pymdp|})."""
+
+    def wrap(fn, takes_steps):
+        def run(seed: int, steps: int | None) -> dict[str, float]:
+            kw = (
+                {"seed": seed}
+                if steps is None or not takes_steps
+                else {"seed": seed, "steps": steps}
+            )
+            name, diff = fn(**kw)
+            return {name[len(fn.__name__) :].strip(" ()") or "everything compared": diff}
+
+        return fn.__name__, run
+
+    steps = {rollout_tmaze: True, rollout_grid_world: True, learned_c_e: True}
+    return [wrap(fn, steps.get(fn, False)) for fn in CASES]
