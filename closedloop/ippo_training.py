@@ -72,10 +72,11 @@ def train_ippo(
     progress: bool = True,
     timeout_s: float = 300.0,
 ) -> TrainResult:
-    """Train IPPO on `map_name` for `episodes` (rounded up to whole chunks of W), resuming from
-    `out`/state.ckpt if present. `max_decisions` cuts every episode to that many decisions
-    (smoke tests; recorded in the checkpoint); `stop_after` stops this call after that many
-    episodes (an interruption, for tests); a worker silent for `timeout_s` is dead."""
+    """Train IPPO on `map_name` up to `episodes` (rounded up to whole chunks of W), resuming
+    from `out`/state.ckpt if present (also with more episodes than before: it continues).
+    `max_decisions` cuts every episode to that many decisions (smoke tests; recorded in the
+    checkpoint); `stop_after` stops this call after that many episodes (an interruption, for
+    tests); a worker silent for `timeout_s` is dead."""
     from sumo_bridge.env import vector_env
 
     if cfg is None or protocol is None:
@@ -92,9 +93,10 @@ def train_ippo(
     layout = Layout.of(plans)
     valid = jnp.asarray(plans.valid, bool)
     ticks_per_rollout = cfg.rollout_ticks(w)
-    run_id = {"map": map_name, "scenario": protocol.scenario, "episodes": episodes,
-              "seed_base": protocol.seed_base, "init_seed": protocol.init_seed,
-              "max_decisions": max_decisions, "workers": w,
+    # PPO has no schedule over the episodes, so a run may be extended: `episodes` is not part of
+    # what a resume must match (a later call with more episodes continues the same training).
+    run_id = {"map": map_name, "scenario": protocol.scenario, "seed_base": protocol.seed_base,
+              "init_seed": protocol.init_seed, "max_decisions": max_decisions, "workers": w,
               "layout": layout_meta(layout)}  # fmt: skip
 
     k_init, k_run = jax.random.split(jax.random.key(protocol.init_seed))
@@ -133,12 +135,15 @@ def train_ippo(
     if max_decisions is not None:
         sc = load_scenario(MAP_DIR / f"{map_name}.toml")
         options["num_seconds"] = max_decisions * sc.simulation.decision_interval
-    env = vector_env(f"resco/{map_name}", num_envs=w, disturbances=f"S{protocol.scenario}",
-                     multi_agent=True, **options)  # fmt: skip
-    agents = env.possible_agents
-    if agents != [p.tls_id for p in light_plans]:
-        env.close()
-        raise RuntimeError(f"{map_name}: the env's agents {agents} are not the plans' lights")
+    agents = [p.tls_id for p in light_plans]
+    env = None  # no simulation when the run is already as long as asked
+    if next_episode < episodes:
+        env = vector_env(f"resco/{map_name}", num_envs=w, disturbances=f"S{protocol.scenario}",
+                         multi_agent=True, **options)  # fmt: skip
+        if env.possible_agents != agents:
+            env.close()
+            raise RuntimeError(f"{map_name}: the env's agents {env.possible_agents} are not the "
+                               f"plans' lights {agents}")  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     try:
         while next_episode < episodes and (stop_after is None or episodes_run < stop_after):
@@ -186,7 +191,8 @@ def train_ippo(
                 save()
                 last_saved = next_episode
     finally:
-        env.close()  # an interruption keeps the last state.ckpt (written at an episode's end)
+        if env is not None:  # an interruption keeps the last state.ckpt (at an episode's end)
+            env.close()
     save()
     total = wall()
     if next_episode >= episodes:

@@ -136,7 +136,7 @@ def env_speed(map_name: str, num_envs: int, steps: int, seed: int = 1) -> Speed:
 
     rng = np.random.default_rng(seed)
     if num_envs == 1:
-        env = parallel_env(f"resco/{map_name}")
+        env = parallel_env(f"resco/{map_name}", timeout_s=600)
         try:
             env.reset(seed=seed)
             agents = list(env.possible_agents)
@@ -151,7 +151,7 @@ def env_speed(map_name: str, num_envs: int, steps: int, seed: int = 1) -> Speed:
         finally:
             env.close()
         return Speed("env x1", map_name, 1, len(agents), steps, wall)
-    venv = vector_env(f"resco/{map_name}", num_envs=num_envs, multi_agent=True)
+    venv = vector_env(f"resco/{map_name}", num_envs=num_envs, multi_agent=True, timeout_s=600)
     try:
         venv.reset(seed=seed)
         agents, sizes = venv.possible_agents, venv.action_sizes  # (L,) each light's greens

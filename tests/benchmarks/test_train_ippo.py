@@ -1,7 +1,7 @@
 """The train_ippo entry point against real SUMO through vector_env on cologne1 (episodes cut to a
 few decisions, a tiny network whose PPO updates every 8 steps): a 4-episode training as a
-subprocess writes the checkpoint and the curve, and a training stopped after 2 episodes and
-resumed from its state.ckpt ends with the same curve and the same networks."""
+subprocess writes the checkpoint and the curve, and a training of 2 episodes extended to 4 from
+its state.ckpt ends with the same curve and the same networks."""
 
 from __future__ import annotations
 
@@ -53,15 +53,15 @@ def test_subprocess_trains_and_a_resumed_run_ends_the_same(tmp_path):
     cfg, protocol = ippo.load_config(config)
     template = ippo.network_init(jax.random.key(0), cfg, Layout(1, 8, 4))
     params, meta = dqn.load_checkpoint(full / "policy.ckpt", cfg, template)
-    assert meta["run"]["episodes"] == 4 and meta["layout"] == {"lights": 1, "lanes": 8,
+    assert meta["episodes"] == 4 and meta["layout"] == {"lights": 1, "lanes": 8,
                                                                "actions": 4}  # fmt: skip
     assert (full / "curve.png").stat().st_size > 0
 
     part = tmp_path / "part"
-    kw = dict(episodes=4, out=part, cfg=cfg, protocol=protocol, max_decisions=6, progress=False)
-    first = ippo_training.train_ippo("cologne1", stop_after=2, **kw)
-    assert first.episodes_run == 2 and not (part / "policy.ckpt").exists()
-    second = ippo_training.train_ippo("cologne1", **kw)
+    kw = dict(out=part, cfg=cfg, protocol=protocol, max_decisions=6, progress=False)
+    first = ippo_training.train_ippo("cologne1", episodes=2, **kw)  # finished at 2 ...
+    assert first.episodes_run == 2 and (part / "policy.ckpt").exists()
+    second = ippo_training.train_ippo("cologne1", episodes=4, **kw)  # ... then extended to 4
     assert second.episodes_run == 2
     got = _rows(part / "curve.csv")
     assert [(r["reward"], r["updates"]) for r in got] == [(r["reward"], r["updates"]) for r in rows]
