@@ -128,3 +128,29 @@ __all__ = [
     "select_actions",
     "smooth",
 ]
+
+# C, D and E learning, exact HMM inference in parallel time, the agent-environment loop
+from aifjax import envs, hmm, loop
+from aifjax.hmm import HMMFilter, HMMPosterior, hmm_filter, hmm_smooth
+from aifjax.learning import (
+    PriorCounts,
+    learn_habits,
+    learn_initial,
+    learn_preferences,
+    log_dirichlet_mean,
+)
+
+__all__ += [
+    "HMMFilter",
+    "HMMPosterior",
+    "PriorCounts",
+    "envs",
+    "hmm",
+    "hmm_filter",
+    "hmm_smooth",
+    "learn_habits",
+    "learn_initial",
+    "learn_preferences",
+    "log_dirichlet_mean",
+    "loop",
+]

@@ -6,12 +6,16 @@ likelihood, and a grid world (pymdp.envs.GridWorld) with learning of the transit
 novelty term in G. The aifjax agent (``aifjax.mdp_agent``) acts in a sampled world; pymdp's
 ``Agent`` is then driven through the same outcomes and actions, in the order of pymdp's own
 rollout (infer states, infer policies, infer parameters), and every posterior over states,
-q(pi) and learned Dirichlet parameter is compared.
+q(pi) and learned Dirichlet parameter is compared. ``CASES`` lists every comparison the
+benchmark runs (these two and the planners of ``perf.planners``: sophisticated inference, MCTS,
+inductive inference); append a ``Case`` to add one.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -221,3 +225,69 @@ def compare(example: Example, seed: int = 0) -> dict[str, float]:
     with jax.numpy_rank_promotion("allow"):  # pymdp broadcasts implicitly
         theirs = run_pymdp(example, ours)
     return max_differences(ours, theirs)
+
+
+class Case(NamedTuple):
+    """One comparison against pymdp: run(seed, steps or None) -> {quantity: max |difference|}."""
+
+    name: str
+    run: Callable[[int, int | None], dict[str, float]]
+
+
+def _agent_case(build: Callable[..., Example]) -> Case:
+    def run(seed: int, steps: int | None) -> dict[str, float]:
+        return compare(build() if steps is None else build(steps), seed)
+
+    return Case(build.__name__, run)
+
+
+def _planner_case(name: str, fn: Callable[[int, int], dict[str, float]], steps: int) -> Case:
+    def run(seed: int, n: int | None) -> dict[str, float]:
+        with jax.numpy_rank_promotion("allow"):  # pymdp broadcasts implicitly
+            return fn(seed, steps if n is None else n)
+
+    return Case(name, run)
+
+
+def _si(world: str, **kw) -> Callable[[int, int], dict[str, float]]:
+    from aifjax.sophisticated import SIConfig
+    from perf import planners
+
+    return lambda seed, n: planners.compare_si(getattr(planners, world)(), SIConfig(**kw), n, seed)
+
+
+def _mcts(world: str) -> Callable[[int, int], dict[str, float]]:
+    from perf import planners
+
+    return lambda seed, n: planners.compare_mcts(getattr(planners, world)(), steps=n, seed=seed)
+
+
+def _inductive(seed: int, n: int) -> dict[str, float]:
+    from perf import planners
+
+    return planners.compare_inductive(planners.grid_world(), [8], steps=n, seed=seed)
+
+
+# Every comparison that benchmarks.pymdp_examples runs, in order; append a Case to add one.
+CASES: list[Case] = [
+    _agent_case(tmaze),
+    _agent_case(grid_world),
+    # pymdp's SI example (si_tmaze_SIvalidation: horizon 2, no pruning, gamma 3)
+    _planner_case(
+        "si_example",
+        _si(
+            "si_tmaze",
+            horizon=2,
+            policy_prune_threshold=0.0,
+            observation_prune_threshold=0.0,
+            entropy_stop_threshold=0.0,
+            gamma=3.0,
+        ),
+        3,
+    ),
+    _planner_case("si_tmaze_depth3", _si("tmaze", horizon=3), 3),
+    _planner_case("si_grid_world_depth3", _si("grid_world", horizon=3), 3),
+    _planner_case("mcts_si_tmaze", _mcts("si_tmaze"), 3),
+    _planner_case("mcts_grid_world", _mcts("grid_world"), 3),
+    _planner_case("inductive_grid_world", _inductive, 4),
+]

@@ -5,7 +5,7 @@ from perf import pymdp_examples as pe
 
 
 def test_examples__agree_with_pymdp_to_1e5(capsys):
-    assert bench.main(["--steps", "6"]) == 0
+    assert bench.main(["--steps", "6", "--only", "tmaze", "grid_world"]) == 0
     last = capsys.readouterr().out.strip().splitlines()[-1]
     assert last.startswith("max difference vs pymdp: ")
     assert float(last.rsplit(" ", 1)[1]) <= 1e-5
