@@ -291,3 +291,12 @@ CASES: list[Case] = [
     _planner_case("mcts_grid_world", _mcts("grid_world"), 3),
     _planner_case("inductive_grid_world", _inductive, 4),
 ]
+
+
+def _learning_cases() -> list[Case]:
+    from perf import pymdp_learning  # the rollout loop, exact HMM inference, C, D, E learning
+
+    return [Case(name, run) for name, run in pymdp_learning.cases()]
+
+
+CASES += _learning_cases()
