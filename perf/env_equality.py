@@ -68,13 +68,14 @@ class Equality:
         return max(self.obs_max_diff, *self.reward_max_diff.values())
 
 
-def _actions(kwargs: dict, steps: int, sizes: dict[str, int], seed: int) -> list[dict[str, int]]:
+def _actions(steps: int, sizes: dict[str, int], seed: int) -> list[dict[str, int]]:
     rng = np.random.default_rng(seed)
     return [{a: int(rng.integers(n)) for a, n in sizes.items()} for _ in range(steps)]
 
 
-def ours(kwargs: dict, reward: str, actions: list[dict[str, int]], seed: int):
-    """(observations per step, {reward: per step}, wall s) of this environment."""
+def ours(kwargs: dict, reward: str, steps: int, seed: int, action_seed: int):
+    """(observations per step, {reward: per step}, the random actions, wall s) of this
+    environment."""
     from sumo_bridge.env import parallel_env
     from sumo_bridge.env.functions import REWARDS
 
@@ -86,6 +87,8 @@ def ours(kwargs: dict, reward: str, actions: list[dict[str, int]], seed: int):
         return values[reward]
 
     env = parallel_env(**kwargs, sumo_seed=seed, reward_fn=record, observation_fn="sumo-rl")
+    sizes = {a: int(env.action_space(a).n) for a in env.possible_agents}
+    actions = _actions(steps, sizes, action_seed)
     try:
         obs, _ = env.reset(seed=seed)
         t0 = time.perf_counter()
@@ -103,18 +106,7 @@ def ours(kwargs: dict, reward: str, actions: list[dict[str, int]], seed: int):
         wall = time.perf_counter() - t0
     finally:
         env.close()
-    return observations, rewards, wall
-
-
-def agent_sizes(kwargs: dict) -> dict[str, int]:
-    """Each agent's number of greens, as this environment builds them."""
-    from sumo_bridge.env import parallel_env
-
-    env = parallel_env(**kwargs)
-    try:
-        return {a: int(env.action_space(a).n) for a in env.possible_agents}
-    finally:
-        env.close()
+    return observations, rewards, actions, wall
 
 
 def reference(kwargs: dict, reward: str, actions: list[dict[str, int]], seed: int):
@@ -176,8 +168,7 @@ def compare(name: str, steps: int | None = None, reward: str = "diff-waiting-tim
     n = total if steps is None else min(steps, total)
     if steps is not None:
         kwargs["num_seconds"] = n * delta
-    actions = _actions(kwargs, n, agent_sizes(kwargs), action_seed)
-    mine_obs, mine_rew, mine_s = ours(kwargs, reward, actions, seed)
+    mine_obs, mine_rew, actions, mine_s = ours(kwargs, reward, n, seed, action_seed)
     ref_obs, ref_rew, ref_s = reference(kwargs, reward, actions, seed)
     if len(mine_obs) != len(ref_obs):
         raise AssertionError(f"{name}: {len(mine_obs)} observations here, {len(ref_obs)} in "

@@ -30,8 +30,9 @@ class SumoGymEnv(gymnasium.Env):
 
     metadata: ClassVar[dict] = {"render_modes": []}
 
-    def __init__(self, opts: EnvOptions):
-        self._env = SumoParallelEnv(opts)
+    def __init__(self, opts: EnvOptions | SumoParallelEnv):
+        """From options, or over an existing parallel environment (which it then closes)."""
+        self._env = opts if isinstance(opts, SumoParallelEnv) else SumoParallelEnv(opts)
         self.agents = list(self._env.possible_agents)
         self._single = len(self.agents) == 1
         if self._single:

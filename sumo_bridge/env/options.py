@@ -12,7 +12,7 @@ from __future__ import annotations
 import functools
 import xml.etree.ElementTree as ET
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from sumo_bridge.env.functions import OBSERVATIONS, REWARDS
@@ -63,9 +63,7 @@ class EnvOptions:
     add_per_agent_info: bool = True
     detection_m: float = 200.0  # the project's measures' detection distance
     padded: bool = False  # identical padded spaces and an action mask, for parameter sharing
-    single_agent: bool = False  # gym_env's form
     timeout_s: float = 60.0  # a worker silent this long is dead
-    extra: dict = field(default_factory=dict)
 
     @property
     def mode(self) -> str:
@@ -76,7 +74,9 @@ class EnvOptions:
 
 def make_options(name: str | None, disturbances: str, kwargs: dict[str, Any]) -> EnvOptions:
     """EnvOptions from parallel_env's arguments; unknown or unsupported ones are errors."""
-    known = set(EnvOptions.__dataclass_fields__) - {"extra", "name", "disturbances"}
+    known = set(EnvOptions.__dataclass_fields__) - {"name", "disturbances"}
+    if kwargs.pop("single_agent", False):
+        raise EnvError("single_agent: use sumo_bridge.env.gym_env, the Gymnasium form")
     for key, default in _UNSUPPORTED.items():
         if key in kwargs:
             if kwargs.pop(key) != default:

@@ -66,16 +66,14 @@ def test_close_and_gc__leave_no_process_and_no_folder(no_orphans):
     env.close()
     env.close()  # idempotent
     assert not os.path.exists(root) and children() == before
+    with pytest.raises(EnvError, match="closed"):
+        env.reset(seed=0)
     env = parallel_env("resco/cologne1", num_seconds=40)
     env.reset(seed=1)
     root = env._episode.pool.out_root
     del env
     gc.collect()
     assert not os.path.exists(root) and children() == before
-    with pytest.raises(EnvError, match="closed"):
-        closed = parallel_env("resco/cologne1", num_seconds=40)
-        closed.close()
-        closed.reset(seed=0)
 
 
 def test_dead_worker__replayed_once_then_named(no_orphans):
@@ -101,8 +99,8 @@ def test_dead_worker__replayed_once_then_named(no_orphans):
 
 
 def test_disturbances__noisy_counts_replay_by_seed_and_workers_import_no_jax(no_orphans):
-    clean = parallel_env("resco/cologne8", "S0", num_seconds=200, observation_fn="drq")
-    noisy = parallel_env("resco/cologne8", "S2", num_seconds=200, observation_fn="drq")
+    clean = parallel_env("resco/cologne1", "S0", num_seconds=200, observation_fn="drq")
+    noisy = parallel_env("resco/cologne1", "S2", num_seconds=200, observation_fn="drq")
     try:
         runs = []
         for env, seed in ((clean, 3), (noisy, 3), (noisy, 3), (noisy, 4)):

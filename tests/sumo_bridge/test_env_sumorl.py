@@ -1,6 +1,7 @@
 """sumo_bridge.env in sumo-rl mode: equal to sumo-rl 1.4.5 (run in a subprocess on libsumo) in
-observations and all four rewards at every step, same files, seed and actions (the whole episodes
-are `python -m benchmarks.env_equality`); sumo-rl's phase building; its mode's errors."""
+observations and all four rewards at every step, same files, seed and actions (whole episodes
+with sumo-rl's defaults are `python -m benchmarks.env_equality`); sumo-rl's phase building; its
+mode's errors."""
 
 import pytest
 
@@ -10,15 +11,11 @@ from sumo_bridge.layouts import sumo_rl_greens, sumo_rl_yellows, yellow_index
 
 
 def test_sumo_rl_mode__equals_sumo_rl_on_cologne8():
-    r = compare("cologne8", steps=50)
-    assert r.steps == 50 and r.agents == 8
-    assert r.worst <= 1e-6, r
-
-
-def test_sumo_rl_mode__equals_sumo_rl_with_other_timing_and_reward():
-    r = compare("single-intersection", steps=40, reward="pressure", seed=3, action_seed=1,
-                delta_time=7, yellow_time=3, min_green=10)  # fmt: skip
-    assert r.steps == 40
+    # eight lights (one waiting-time book over all), other timing than sumo-rl's defaults, and
+    # the built reward not the default one; all four rewards are compared at every step
+    r = compare("cologne8", steps=40, reward="pressure", seed=3, action_seed=1, delta_time=7,
+                yellow_time=3, min_green=10)  # fmt: skip
+    assert r.steps == 40 and r.agents == 8
     assert r.worst <= 1e-6, r
 
 
