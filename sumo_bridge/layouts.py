@@ -2,7 +2,8 @@
 K outbound lanes per light (the paper junction: one light, its two directions as lanes); how a
 worker's record fills a row, how the driver's codes are checked and coded for the wire (one int32
 per light: a SUMO phase for the junction, a green for a network), and how a run's records decode
-(in one `np.frombuffer`).
+(in one `np.frombuffer`). Runs under sumo-rl's conventions (sumo_bridge.env.sumorl) have their
+own plans and batch, `SumoRLPlan` and `SumoRLLayout` / `SumoRLBatch`.
 """
 
 from __future__ import annotations

@@ -17,6 +17,9 @@ run and the actions are not applied. Lights outside the plans are never touched.
 `end` (RESCO: exactly (end - begin) / Δ decisions after the observation at begin): the record at
 `end` is the last, its actions are not applied. SUMO runs Δ (or Y) one-second steps per call;
 only an armed or running accident needs them one by one. Disturbance times count from `begin`.
+
+`SumoRLLights` (light policy "sumo-rl"): sumo-rl 1.4.5's TrafficSignal driving, for an
+environment under its conventions (sumo_bridge.env.sumorl).
 """
 
 from __future__ import annotations

@@ -23,6 +23,9 @@ only: of the ways measured on ingolstadt21 and cologne8 (per-lane and per-vehicl
 subscriptions; context subscriptions around each junction), the cheapest per tick, with per-lane
 calls within noise.
 
+`SumoRLMeasure`, sumo-rl conventions' (sumo_bridge.env.sumorl): what sumo-rl 1.4.5's
+TrafficSignal reads, into its own record (sumo_bridge.layouts.SumoRLBatch).
+
 Each also reads its run's truth at the end (`summary`): SPEC 4's trip-level truth, a network's
 with RESCO's metrics (sumo_bridge.delay) and its lights' sums.
 """
