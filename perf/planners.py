@@ -35,6 +35,13 @@ class World:
     true_initial: list  # true initial state per factor
 
 
+def _model(w: World) -> tuple[mdp.Structure, mdp.DiscreteModel]:
+    """(structure, model) of a world; ``from_pymdp`` returns either the pair or, in the
+    model-first API, a model that carries its structure."""
+    out = mdp.from_pymdp(w.A, w.B, w.C, w.D, w.A_dependencies, w.B_dependencies)
+    return (out.structure, out) if hasattr(out, "structure") else tuple(out)
+
+
 def _renorm(x) -> np.ndarray:
     x = np.asarray(x, np.float32)
     return x / x.sum(axis=0, keepdims=True)
@@ -113,7 +120,7 @@ def episode(
     plan_ours(key, qs) -> q_pi (P,) over ``policies``; plan_theirs(key, agent, qs (1, 1, S_f)
     list) -> q_pi (1, P). The joint action taken is the first step of aifjax's argmax policy.
     """
-    st, model = mdp.from_pymdp(w.A, w.B, w.C, w.D, w.A_dependencies, w.B_dependencies)
+    st, model = _model(w)
     policies = np.asarray(agent.policies.policy_arr)
     infer = jax.jit(lambda prior, o: mdp.infer_states(st, model, prior, o))
     predict = jax.jit(lambda q, a: mdp.predict(st, model, q, a))
@@ -149,7 +156,7 @@ def compare_si(w: World, config: SIConfig, steps: int = 3, seed: int = 0) -> dic
     """aifjax's ``sophisticated_search`` against pymdp's ``si_policy_search``."""
     from pymdp.planning.si import si_policy_search
 
-    st, model = mdp.from_pymdp(w.A, w.B, w.C, w.D, w.A_dependencies, w.B_dependencies)
+    st, model = _model(w)
     ours = jax.jit(lambda qs: sophisticated_search(st, model, qs, config).q_pi)
     search = si_policy_search(
         horizon=config.horizon,
@@ -175,7 +182,7 @@ def compare_mcts(
 
     from aifjax.mcts import MCTSConfig, mcts_search
 
-    st, model = mdp.from_pymdp(w.A, w.B, w.C, w.D, w.A_dependencies, w.B_dependencies)
+    st, model = _model(w)
     config = MCTSConfig(num_simulations=num_simulations, max_depth=max_depth)
     ours = jax.jit(lambda k, qs: mcts_search(k, st, model, qs, config).q_pi)
     search = jax.jit(mcts_policy_search(max_depth=max_depth, num_simulations=num_simulations))
@@ -200,7 +207,7 @@ def compare_inductive(
 ) -> dict[str, float]:
     """EFE plus aifjax's inductive value against pymdp's ``use_inductive`` agent; goal: one
     goal state per factor. Also compares the reachability matrices I."""
-    st, model = mdp.from_pymdp(w.A, w.B, w.C, w.D, w.A_dependencies, w.B_dependencies)
+    st, model = _model(w)
     goals = [np.eye(n, dtype=np.float32)[g] for n, g in zip(st.num_states, goal, strict=True)]
     reach = reachability(st, model, goals, threshold, depth)
     agent = _agent(
