@@ -1,32 +1,33 @@
 """aifjax: a pure-functional JAX core for active inference.
 
-Generic maths at the top level (factorised discrete-state models with Gaussian or categorical
-observations, log-space filtering, pragmatic and epistemic value, expected free energy by
-enumeration or greedy rollout, an optax-like ``Agent``, fitting). Beside it, pymdp 1.0's model
-class: categorical POMDPs with several modalities per factor and factor / control dependencies
-(``aifjax.mdp``, its learning agent ``aifjax.mdp_agent``); the policy posterior and action
-selection (``aifjax.policy``); learning (``aifjax.learning``: Dirichlet counts of likelihoods and
-transitions with a rate and forgetting, novelty, Normal-Inverse-Wishart learning of Gaussians);
-smoothing over a window (``aifjax.smoothing``). The top level holds what a model is built, run and
-learned with; variants and performance knobs stay in the submodules: ``aifjax.observation``,
-``aifjax.filtering`` (update, predict, log-space forms), ``aifjax.preference``,
-``aifjax.epistemic`` (MI estimators and tables), ``aifjax.efe`` (one-step terms, score
-functions, enumerated policies, contractions), ``aifjax.rollout`` (greedy rollouts, their choice
-rule and cycle check), ``aifjax.agent``, ``aifjax.types``. Names that the factorised and the
-categorical-POMDP modules share (``infer_states``, ``enumerate_policies``, ``policy_efe``) are
-the factorised ones here; the POMDP ones stay in ``aifjax.mdp``.
+Two model classes with one vocabulary. ``Model`` (``make_model``): factorised discrete-state
+models, F independent factors with Gaussian or categorical observations, stacked so that the
+per-factor maths is vmapped (the fast path). ``DiscreteModel`` (``make_discrete_model``,
+``from_pymdp``): pymdp 1.0's class, categorical POMDPs with several modalities, factor and
+control dependencies, Gaussian modalities allowed; a ``Model`` is its special case
+(``aifjax.mdp.from_model``). Both constructors return a model; the functions at the top level
+take either (``infer_states``, ``predict``, ``free_energy``, ``log_evidence``), and every planner
+returns ``EFETerms`` (utility, info_gain, g, novelty). ``gamma`` is the policy precision,
+``alpha`` the action precision (16 as pymdp), ``discount`` the weight of later steps.
+
+Beside them: expected free energy by enumeration (``aifjax.efe``) or greedy rollout
+(``aifjax.rollout``), the policy posterior and action selection (``aifjax.policy``), the agents
+(``aifjax.agent``, ``aifjax.mdp_agent``; ``save``/``load``), learning (``aifjax.learning``),
+smoothing (``aifjax.smoothing``), checks under jit (``checked``, ``aifjax.validation``).
+Variants and performance knobs stay in the submodules: ``aifjax.observation``,
+``aifjax.filtering`` (log-space forms), ``aifjax.preference``, ``aifjax.epistemic`` (MI
+estimators and tables), ``aifjax.types``. The API reference is docs/api.md.
 """
 
-from aifjax.agent import Agent, AgentConfig, AgentState, AgentTrace, make_agent
+from aifjax.agent import Agent, AgentConfig, AgentState, AgentTrace, load, make_agent, save
 from aifjax.efe import (
-    enumerate_policies,
     enumerated_efe,
     exhaustive_efe,
     model_score_fn,
     one_step_efe,
 )
-from aifjax.epistemic import information_gain
-from aifjax.filtering import infer_states, log_infer_states
+from aifjax.epistemic import information_gain, mi_tables
+from aifjax.filtering import free_energy, infer_states, log_evidence, log_infer_states, predict
 from aifjax.fitting import fit_gaussians
 from aifjax.learning import (
     NIW,
@@ -40,9 +41,9 @@ from aifjax.learning import (
 from aifjax.mdp import (
     DiscreteModel,
     Learned,
-    PolicyTerms,
     Structure,
     all_policies_efe,
+    from_model,
     from_pymdp,
     make_discrete_model,
 )
@@ -55,7 +56,13 @@ from aifjax.mdp_agent import (
 )
 from aifjax.model import make_model
 from aifjax.observation import categorical_obs, gaussian_obs, log_likelihood
-from aifjax.policy import action_marginals, policy_posterior, select_actions
+from aifjax.policy import (
+    action_marginals,
+    choose_actions,
+    enumerate_policies,
+    policy_posterior,
+    select_actions,
+)
 from aifjax.preference import categorical_log_preference, gaussian_log_preference
 from aifjax.rollout import (
     ChoiceFn,
@@ -68,7 +75,8 @@ from aifjax.rollout import (
     greedy_rollout,
 )
 from aifjax.smoothing import Smoothed, smooth
-from aifjax.types import CategoricalObs, EFEComponents, GaussianObs, Model
+from aifjax.types import CategoricalObs, EFETerms, GaussianObs, Model
+from aifjax.validation import check_model, check_observation, checked
 
 __all__ = [
     "NIW",
@@ -83,12 +91,11 @@ __all__ = [
     "DiscreteModel",
     "DiscreteState",
     "DiscreteTrace",
-    "EFEComponents",
+    "EFETerms",
     "GaussianObs",
     "Learned",
     "Model",
     "OneStep",
-    "PolicyTerms",
     "Rollout",
     "RolloutConfig",
     "ScoreFn",
@@ -99,11 +106,17 @@ __all__ = [
     "argmin_choice",
     "categorical_log_preference",
     "categorical_obs",
+    "check_model",
+    "check_observation",
+    "checked",
+    "choose_actions",
     "dirichlet_mean",
     "enumerate_policies",
     "enumerated_efe",
     "exhaustive_efe",
     "fit_gaussians",
+    "free_energy",
+    "from_model",
     "from_pymdp",
     "gaussian_log_preference",
     "gaussian_obs",
@@ -115,16 +128,21 @@ __all__ = [
     "learn_likelihood",
     "learn_model_transitions",
     "learn_transitions",
+    "load",
+    "log_evidence",
     "log_infer_states",
     "log_likelihood",
     "make_agent",
     "make_discrete_agent",
     "make_discrete_model",
     "make_model",
+    "mi_tables",
     "model_score_fn",
     "niw_prior",
     "one_step_efe",
     "policy_posterior",
+    "predict",
+    "save",
     "select_actions",
     "smooth",
 ]

@@ -9,8 +9,9 @@ the observation when s ~ q and o | s ~ p(o | s).
   any pairwise divergence D, I_D(q) = -sum_i q_i log sum_j q_j exp(-D(p_i || p_j)) satisfies
   0 <= I_D <= H(q); with D = KL it is an upper bound on I(S; O) and with D = the Chernoff
   alpha-divergence (alpha = 1/2: Bhattacharyya) a lower bound. The pairwise matrix depends only on
-  the model, so it is computed once (``gaussian_mi_table``) and each belief costs one (S, S)
-  log-sum-exp.
+  the model, so a planner computes it once per call from the covariances (``mi_tables``; never
+  stored in the model, so it follows an edited model and ``jax.grad``) and each belief costs one
+  (S, S) log-sum-exp.
 
 Shapes: S states, O observation dimensions.
 """
@@ -24,6 +25,7 @@ import jax.numpy as jnp
 from jax.scipy.linalg import cho_solve
 from jax.scipy.special import logsumexp, xlogy
 
+from aifjax.observation import cholesky_factors
 from aifjax.types import (
     Array,
     CategoricalMITable,
@@ -51,6 +53,7 @@ def gaussian_pairwise_kl(obs: GaussianObs) -> Array:
               + log|Sigma_j| - log|Sigma_i|).
     """
     d = obs.means.shape[-1]
+    chol, log_det = cholesky_factors(obs.covs)
 
     def row(mu_i: Array, cov_i: Array, ld_i: Array) -> Array:
         def one(mu_j: Array, chol_j: Array, ld_j: Array) -> Array:
@@ -59,9 +62,9 @@ def gaussian_pairwise_kl(obs: GaussianObs) -> Array:
             maha = diff @ cho_solve((chol_j, True), diff)
             return 0.5 * (tr + maha - d + ld_j - ld_i)
 
-        return jax.vmap(one)(obs.means, obs.chol, obs.log_det)
+        return jax.vmap(one)(obs.means, chol, log_det)
 
-    kl = jax.vmap(row)(obs.means, obs.covs, obs.log_det)
+    kl = jax.vmap(row)(obs.means, obs.covs, log_det)
     return kl * (1.0 - jnp.eye(kl.shape[0], dtype=kl.dtype))
 
 
@@ -88,7 +91,8 @@ def gaussian_pairwise_chernoff(obs: GaussianObs, alpha: float = 0.5) -> Array:
 
     row = jax.vmap(one, in_axes=(None, None, None, 0, 0, 0))
     full = jax.vmap(row, in_axes=(0, 0, 0, None, None, None))
-    dmat = full(obs.means, obs.covs, obs.log_det, obs.means, obs.covs, obs.log_det)
+    _, log_det = cholesky_factors(obs.covs)
+    dmat = full(obs.means, obs.covs, log_det, obs.means, obs.covs, log_det)
     return dmat * (1.0 - jnp.eye(dmat.shape[0], dtype=dmat.dtype))
 
 
@@ -154,6 +158,12 @@ def mi_table(obs: ObsModel, estimator: MIEstimator = "kl") -> MITable:
     if isinstance(obs, CategoricalObs):
         return categorical_mi_table(obs)
     raise TypeError(f"unknown observation model type {type(obs).__name__}")
+
+
+def mi_tables(obs: ObsModel, estimator: MIEstimator = "kl") -> MITable:
+    """``mi_table`` of every factor of a stacked observation model (leaves with a leading F axis,
+    as ``Model.obs``): what a planner computes once per call and passes to ``one_step_efe``."""
+    return jax.vmap(lambda o: mi_table(o, estimator))(obs)
 
 
 def information_gain(obs: ObsModel, table: MITable, belief: Array) -> Array:

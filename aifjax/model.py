@@ -4,12 +4,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from aifjax import validation as v
-from aifjax.epistemic import MIEstimator, mi_table
 from aifjax.observation import stack_obs
 from aifjax.types import Array, CategoricalObs, GaussianObs, Model, ObsModel
 
@@ -27,8 +25,6 @@ def make_model(
     transitions: Array,
     log_preference: Array,
     initial: Array,
-    *,
-    mi_estimator: MIEstimator = "kl",
 ) -> Model:
     """Validate and assemble a factorised generative model.
 
@@ -39,7 +35,9 @@ def make_model(
         (from-states) sum to 1.
       log_preference: (F, S) log P(s) per state (e.g. ``gaussian_log_preference``).
       initial: (F, S) initial belief, rows sum to 1.
-      mi_estimator: Gaussian information-gain estimator (see ``aifjax.epistemic``).
+
+    The Gaussian information-gain estimator is a planning choice, not part of the model
+    (``AgentConfig.mi_estimator``, ``aifjax.epistemic.mi_tables``).
 
     Raises:
       ValueError: naming the field whose shape or values are wrong.
@@ -76,13 +74,11 @@ def make_model(
         if np.any(np.isnan(lp)) or np.any(lp == np.inf):
             raise ValueError(f"log_preference (shape {lp.shape}) contains NaN or +inf")
     dtype = obs[0].dtype
-    table = jax.vmap(lambda o: mi_table(o, mi_estimator))(obs)
     return Model(
         obs=obs,
         transitions=jnp.asarray(transitions, dtype=dtype),
         log_preference=jnp.asarray(log_preference, dtype=dtype),
         initial=jnp.asarray(initial, dtype=dtype),
-        epistemic=table,
     )
 
 

@@ -1,7 +1,11 @@
 """Observation models behind one interface: ``log_likelihood(obs_model, o) -> (S,)``.
 
-Gaussian with full covariance (S means, S covariances; log-pdf via Cholesky) and categorical (an
-O x S matrix). Shapes: S states, O observation dimensions (Gaussian) or outcomes (categorical).
+Gaussian with full covariance (S means, S covariances; log-pdf via Cholesky factors computed from
+the covariances at each call, so an edited model and ``jax.grad`` w.r.t. the covariances are
+right) and categorical (an O x S matrix). An outcome index out of range is a ``ValueError`` on
+concrete input; under ``jit`` it gives a NaN log-likelihood (never a clamped index), and
+``aifjax.validation.check_observation`` names it under ``checkify``.
+Shapes: S states, O observation dimensions (Gaussian) or outcomes (categorical).
 """
 
 from __future__ import annotations
@@ -25,7 +29,8 @@ def gaussian_obs(means: Array, covs: Array) -> GaussianObs:
       covs: (S, O, O) state-conditional covariances, symmetric positive definite.
 
     Raises:
-      ValueError: shapes disagree, values are not finite, or a covariance is not positive definite.
+      ValueError: shapes disagree, values are not finite, or a covariance is not positive definite
+        (value checks on concrete input; under ``jit`` see ``aifjax.validation.check_model``).
     """
     v.check_ndim("means", means, 2, "S, O")
     s, o = np.shape(means)
@@ -36,10 +41,15 @@ def gaussian_obs(means: Array, covs: Array) -> GaussianObs:
         v.check_finite("means", means)
         v.check_positive_definite("covs", covs)
     means = jnp.asarray(means)
-    covs = jnp.asarray(covs, dtype=means.dtype)
+    return GaussianObs(means=means, covs=jnp.asarray(covs, dtype=means.dtype))
+
+
+def cholesky_factors(covs: Array) -> tuple[Array, Array]:
+    """Lower Cholesky factors L (..., O, O) of covariances and their log-determinants (...,),
+    log |Sigma| = 2 sum_i log L_ii (derived on use; a non-PD covariance gives NaN)."""
     chol = jnp.linalg.cholesky(covs)
     log_det = 2.0 * jnp.sum(jnp.log(jnp.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
-    return GaussianObs(means=means, covs=covs, chol=chol, log_det=log_det)
+    return chol, log_det
 
 
 def categorical_obs(matrix: Array) -> CategoricalObs:
@@ -71,10 +81,28 @@ def mvn_log_pdf(obs: GaussianObs, o: Array) -> Array:
       (S,) log-densities.
     """
     d = obs.means.shape[-1]
+    if np.shape(o) != (d,):
+        raise ValueError(f"a Gaussian observation must have shape (O,) = ({d},), got {np.shape(o)}")
+    chol, log_det = cholesky_factors(obs.covs)
     diff = o[None, :] - obs.means  # (S, O)
-    z = jax.vmap(lambda l, r: solve_triangular(l, r, lower=True))(obs.chol, diff)
+    z = jax.vmap(lambda l, r: solve_triangular(l, r, lower=True))(chol, diff)
     maha = jnp.sum(z * z, axis=-1)
-    return -0.5 * (d * math.log(2.0 * math.pi) + obs.log_det + maha)
+    return -0.5 * (d * math.log(2.0 * math.pi) + log_det + maha)
+
+
+def categorical_row(matrix: Array, o: Array) -> Array:
+    """A[o, ...] of an integer outcome o (shape ()): a ``ValueError`` naming o when it is
+    concrete and out of [0, O); NaN under ``jit`` (a gather that fills, never clamps)."""
+    n_out = matrix.shape[0]
+    if np.ndim(o) != 0:
+        raise ValueError(
+            f"a categorical observation must be one outcome index, shape (), got {np.shape(o)}"
+        )
+    if v.is_concrete(o):
+        oi = np.asarray(o)
+        if not np.issubdtype(oi.dtype, np.integer) or not 0 <= int(oi) < n_out:
+            raise ValueError(f"categorical outcome {oi} is not an integer in [0, {n_out})")
+    return jnp.take(matrix, jnp.asarray(o, jnp.int32), axis=0, mode="fill", fill_value=jnp.nan)
 
 
 def log_likelihood(obs: ObsModel, o: Array) -> Array:
@@ -90,7 +118,7 @@ def log_likelihood(obs: ObsModel, o: Array) -> Array:
     if isinstance(obs, GaussianObs):
         return mvn_log_pdf(obs, jnp.asarray(o, dtype=obs.means.dtype))
     if isinstance(obs, CategoricalObs):
-        return jnp.log(obs.matrix[o])
+        return jnp.log(categorical_row(obs.matrix, o))
     raise TypeError(f"unknown observation model type {type(obs).__name__}")
 
 

@@ -8,7 +8,7 @@ is a ``lax.scan`` of length H over any one-step ``ScoreFn`` (e.g. ``aifjax.efe.m
 G = -(PV + lambda EV)) and any ``ChoiceFn``; ``greedy_efe`` runs it from every first action.
 ``RolloutConfig.cycle`` stops scoring once the carry repeats bit for bit and finishes the
 discounted sums from the cached steps. Discounting: the t-th step (t = 0 first) is weighted
-gamma^t. Shapes: A actions, H horizon.
+discount^t. Shapes: A actions, H horizon.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ class OneStep(NamedTuple):
     """What a one-step scoring function returns; every leaf has a leading (A,) axis."""
 
     g: Array  # (A,) score to minimise (accumulated by the rollout, drives the greedy choice)
-    components: PyTree  # leaves (A, ...) accumulated with the same discount (e.g. EFEComponents)
+    components: PyTree  # leaves (A, ...) accumulated with the same discount (e.g. EFETerms)
     next_belief: PyTree  # leaves (A, ...) the belief after taking each action
     next_aux: PyTree  # leaves (A, ...) the auxiliary carry after taking each action
 
@@ -58,7 +58,7 @@ def argmin_choice(scores: Array, memory: Array) -> tuple[Array, Array]:
 class Rollout(NamedTuple):
     """A greedy rollout from one first action (or, from ``greedy_efe``, with a leading (A,))."""
 
-    g: Array  # () sum_t gamma^t g_t[a_t]
+    g: Array  # () sum_t discount^t g_t[a_t]
     components: PyTree  # discounted sums of the chosen actions' components
     actions: Array  # (H,) int32 action applied at each step (actions[0] = the first action)
     scored: Array  # () int32 steps scored: H, or fewer where ``RolloutConfig.cycle`` ended it
@@ -69,7 +69,7 @@ class RolloutConfig:
     """Structure of a greedy rollout (static: closed over or passed as a static argument).
 
     horizon: H, number of scored steps (the first action's step included).
-    gamma: discount; step t is weighted gamma^t.
+    discount: step t is weighted discount^t (``gamma`` is the policy precision elsewhere).
     unroll: ``lax.scan`` unroll factor (performance only).
     cycle: 0 (off) or a lag Q >= 1: once the carry (belief, aux, greedy choice) equals, bit for
       bit, the carry Q steps earlier (a cycle whose period divides Q: 1, 2, 4 or 8 for Q = 8),
@@ -85,7 +85,7 @@ class RolloutConfig:
     """
 
     horizon: int = 500
-    gamma: float = 0.99
+    discount: float = 0.99
     unroll: int = 1
     cycle: int = 0
     cycle_from: int = 0
@@ -93,8 +93,8 @@ class RolloutConfig:
     def __post_init__(self) -> None:
         if int(self.horizon) < 1:
             raise ValueError(f"horizon must be >= 1, got {self.horizon}")
-        if not 0.0 < float(self.gamma) <= 1.0:
-            raise ValueError(f"gamma must lie in (0, 1], got {self.gamma}")
+        if not 0.0 < float(self.discount) <= 1.0:
+            raise ValueError(f"discount must lie in (0, 1], got {self.discount}")
         if int(self.unroll) < 1:
             raise ValueError(f"unroll must be >= 1, got {self.unroll}")
         if int(self.cycle) < 0:
@@ -128,9 +128,9 @@ def greedy_rollout(
 
     At each step t: s = score_fn(params, b_t, aux_t) and (c_t, m_t) = choose(s.g, m_{t-1}) with
     m_{-1} the first action; the applied action a_t is ``first_action`` at t = 0 and c_t after;
-    G += gamma^t s.g[a_t]; components accumulate the same way; b_{t+1} = s.next_belief[a_t],
+    G += discount^t s.g[a_t]; components accumulate the same way; b_{t+1} = s.next_belief[a_t],
     aux_{t+1} = s.next_aux[a_t]. ``first_action`` may also be a prefix (K,) of actions, applied
-    at steps 0..K-1 (K <= H). ``discounts`` (H,) replaces gamma^t where the discount is a traced
+    at steps 0..K-1 (K <= H). ``discounts`` (H,) replaces discount^t where the discount is a traced
     model leaf. ``choose``: the continuation's rule (``ChoiceFn``; default ``argmin_choice``).
     """
     prefix = jnp.asarray(first_action, dtype=jnp.int32).reshape(-1)
@@ -143,8 +143,8 @@ def greedy_rollout(
     probe = jax.eval_shape(score_fn, params, belief, aux)
     dtype = probe.g.dtype
     if discounts is None:
-        # gamma ** t in float64 numpy, then cast: the same discounts at every precision.
-        discounts = jnp.asarray(float(config.gamma) ** np.arange(config.horizon), dtype=dtype)
+        # discount ** t in float64 numpy, then cast: the same discounts at every precision.
+        discounts = jnp.asarray(float(config.discount) ** np.arange(config.horizon), dtype=dtype)
     elif jnp.shape(discounts) != (config.horizon,):
         raise ValueError(
             f"discounts must have shape ({config.horizon},) (the horizon), "

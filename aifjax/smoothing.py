@@ -27,6 +27,8 @@ from aifjax.types import Array, Model
 
 
 class Smoothed(NamedTuple):
+    """A window's filtered and smoothed marginals and pairwise posteriors (``smooth``)."""
+
     filtered: Array  # (T, F, S) q(s_t | o_{1:t})
     marginals: Array  # (T, F, S) q(s_t | o_{1:T})
     pairs: Array  # (T-1, F, S, S) q(s_t = i, s_{t+1} = j | o_{1:T})

@@ -10,8 +10,11 @@ Conventions:
 - Transitions are row-stochastic with row i = from state i (row-vector convention, b' = b @ B).
   A joint action a selects one matrix per factor: ``Model.transitions`` has shape (F, A, S, S), so
   action a moves factor f with ``transitions[f, a]``.
-- Observation models and epistemic tables of a ``Model`` carry a leading F axis on every leaf (the
-  factors are stacked, and per-factor maths is ``vmap``-ed over that axis).
+- Observation models of a ``Model`` carry a leading F axis on every leaf (the factors are
+  stacked, and per-factor maths is ``vmap``-ed over that axis).
+- Leaves are parameters only: what is derived from them (Cholesky factors, log-determinants,
+  information-gain tables) is computed from them where it is used, so a model edited with
+  ``_replace`` or ``jax.tree.map`` stays consistent and ``jax.grad`` through it is right.
 """
 
 from __future__ import annotations
@@ -27,9 +30,7 @@ class GaussianObs(NamedTuple):
     """o | s = j ~ N(means[j], covs[j]); build with ``aifjax.gaussian_obs`` (validates, factors)."""
 
     means: Array  # (S, O)
-    covs: Array  # (S, O, O)
-    chol: Array  # (S, O, O) lower Cholesky factor of covs
-    log_det: Array  # (S,) log |covs[j]|
+    covs: Array  # (S, O, O) symmetric positive definite
 
 
 class CategoricalObs(NamedTuple):
@@ -44,8 +45,9 @@ ObsModel = GaussianObs | CategoricalObs
 class GaussianMITable(NamedTuple):
     """Pairwise divergences D(p_i || p_j) between the state-conditional Gaussians.
 
-    They are constant for a fixed model, so the mixture information gain of any belief costs one
-    (S, S) log-sum-exp (Kolchinsky and Tracey 2017; see ``aifjax.epistemic``).
+    Derived from a model's covariances (``aifjax.epistemic.mi_tables``); a planner computes them
+    once per call, so the mixture information gain of any belief costs one (S, S) log-sum-exp
+    (Kolchinsky and Tracey 2017; see ``aifjax.epistemic``).
     """
 
     divergence: Array  # (S, S) D[i, j], zero diagonal
@@ -72,12 +74,15 @@ class Model(NamedTuple):
     transitions: Array  # (F, A, S, S) row-stochastic, row = from state
     log_preference: Array  # (F, S) log P(s) per state (E_{o|s}[log p~(o)], aifjax.preference)
     initial: Array  # (F, S) initial belief
-    epistemic: MITable  # every leaf with a leading (F,) axis
 
 
-class EFEComponents(NamedTuple):
-    """Expected-free-energy terms; G = -(PV + lam * EV) in ``aifjax.efe``'s one-step scoring."""
+class EFETerms(NamedTuple):
+    """Expected-free-energy terms of an action or a policy (pymdp's names); every planner returns
+    them. G = -(utility + lam info_gain + novelty): lam is 1 in ``aifjax.mdp``, a weight in
+    ``aifjax.efe``'s one-step scoring.
+    """
 
-    pv: Array  # pragmatic value (expected log preference), higher is better
-    ev: Array  # epistemic value (expected information gain), higher is better
+    utility: Array  # pragmatic value: expected log preference, higher is better
+    info_gain: Array  # epistemic value: expected information gain about states, higher is better
     g: Array  # expected free energy, lower is better
+    novelty: Array | None = None  # information gain about learned parameters; None: not scored

@@ -1,15 +1,22 @@
-"""Construction-time checks: bad input raises ``ValueError`` naming the field and its shape.
+"""Checks: bad input raises ``ValueError`` naming the field and its shape.
 
-These run on concrete arrays (numpy), once, when a model is built. A builder called inside ``jit``
-(on tracers) still checks shapes and dtypes, and skips the value checks (``is_concrete``).
+Construction-time checks run on concrete arrays (numpy), once, when a model is built. A builder
+called inside ``jit`` (on tracers) still checks shapes and dtypes, and skips the value checks
+(``is_concrete``). Under ``jit`` values are checked by ``check_model`` / ``check_observation``
+(and the agents' ``validate=True``) through ``jax.experimental.checkify``: wrap the function with
+``checked``. Where nothing is checked under jit: a categorical outcome out of range gives NaN
+beliefs (never a clamped index); a covariance that is not positive definite gives NaN
+log-densities and information gains.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import jax
+import jax.numpy as jnp
 import numpy as np
+from jax.experimental import checkify
 
 
 def _idx(a: object) -> tuple[int, ...]:
@@ -98,3 +105,110 @@ def check_positive_definite(name: str, covs: object) -> None:
             f"{name} (shape {a.shape}) is not positive definite{where(bad)} "
             f"(smallest eigenvalue {smallest:.3g})"
         )
+
+
+# Checks under jit. ``require`` raises ``ValueError`` on concrete values at once; on traced ones
+# it emits ``jax.experimental.checkify.check``, which needs the function to be wrapped with
+# ``checked`` (a plain ``jit`` refuses to lower an unwrapped check, naming checkify).
+
+
+def require(pred: object, message: str) -> None:
+    """Assert ``pred`` (a bool array): ``ValueError(message)`` now when concrete and false, or a
+    ``checkify`` check (reported by ``checked``) when traced."""
+    if is_concrete(pred):
+        if not bool(np.all(np.asarray(pred))):
+            raise ValueError(message)
+        return
+    checkify.check(jnp.all(pred), message)
+
+
+def checked(fn: Callable, errors: frozenset | None = None) -> Callable:
+    """``fn`` functionalised by ``checkify``: ``err, out = checked(fn)(*args)`` (``jax.jit`` it
+    freely), then ``err.throw()`` raises the first failed check by its message (outside jit).
+
+    What is checked under jit: ``check_model``, ``check_observation`` and the agents' steps with
+    ``validate=True``. Shapes, dtypes and the constructors' checks are Python-time and need no
+    wrapping. ``errors``: checkify's error sets (default ``checkify.user_checks``; add
+    ``checkify.nan_checks``, ...).
+    """
+    return checkify.checkify(fn, errors=checkify.user_checks if errors is None else errors)
+
+
+def _tol(x: jax.Array) -> float:
+    return 1e-4 if x.dtype == jnp.float32 else 1e-8
+
+
+def _stochastic(name: str, x: object, axis: int) -> None:
+    x = jnp.asarray(x)
+    require(jnp.all(x >= 0), f"{name} (shape {x.shape}) has a negative entry")
+    dev = jnp.max(jnp.abs(jnp.sum(x, axis=axis) - 1.0))
+    require(dev <= _tol(x), f"{name} (shape {x.shape}) does not sum to 1 along axis {axis}")
+
+
+def _positive_definite(name: str, covs: object) -> None:
+    c = jnp.asarray(covs)
+    sym = jnp.max(jnp.abs(c - jnp.swapaxes(c, -1, -2))) <= 1e-6 * jnp.max(jnp.abs(c))
+    require(sym, f"{name} (shape {c.shape}) is not symmetric")
+    lo = jnp.linalg.eigvalsh(c)[..., 0]
+    require(jnp.all(lo > 0), f"{name} (shape {c.shape}) is not positive definite")
+
+
+def _obs_model(name: str, obs: object) -> None:
+    if hasattr(obs, "covs"):
+        _positive_definite(f"{name}.covs", obs.covs)
+    else:
+        _stochastic(f"{name}.matrix", obs.matrix, -2)
+
+
+def check_model(model: object) -> None:
+    """Value checks of a ``Model`` or ``DiscreteModel`` (probabilities nonnegative and
+    normalised, covariances symmetric positive definite) usable under jit with ``checked``;
+    on concrete arrays a ``ValueError`` naming the field."""
+    if hasattr(model, "likelihoods"):  # a DiscreteModel (aifjax.mdp; not imported: a cycle)
+        for m, a in enumerate(model.likelihoods):
+            if hasattr(a, "covs"):
+                _positive_definite(f"likelihoods[{m}].covs", a.covs)
+            else:
+                _stochastic(f"likelihoods[{m}]", a, 0)
+        for f, b in enumerate(model.transitions):
+            _stochastic(f"transitions[{f}]", b, -1)
+        for f, d in enumerate(model.initial):
+            _stochastic(f"initial[{f}]", d, -1)
+        return
+    _obs_model("obs", model.obs)
+    _stochastic("transitions", model.transitions, -1)
+    _stochastic("initial", model.initial, -1)
+
+
+def check_observation(model: object, obs: object) -> None:
+    """Step-time checks of an observation: shapes (always, ``ValueError``) and, usable under jit
+    with ``checked``, categorical outcomes in [0, O) and Gaussian observations finite."""
+    if hasattr(model, "likelihoods"):
+        st = model.structure
+        if len(obs) != len(st.num_obs):
+            raise ValueError(f"obs must hold one outcome per modality, {len(st.num_obs)}")
+        for m, (a, o) in enumerate(zip(model.likelihoods, obs, strict=True)):
+            if hasattr(a, "covs"):
+                d = a.means.shape[-1]
+                check_shape(f"obs[{m}]", o, (d,), "O")
+                require(jnp.all(jnp.isfinite(jnp.asarray(o))), f"obs[{m}] is not finite")
+            else:
+                n = st.num_obs[m]
+                check_shape(f"obs[{m}]", o, (), "")
+                require((o >= 0) & (o < n), f"obs[{m}] is not an outcome in [0, {n})")
+        return
+    f = model.transitions.shape[0]
+    if hasattr(model.obs, "covs"):
+        check_shape("obs", obs, (f, model.obs.means.shape[-1]), "F, O")
+        require(jnp.all(jnp.isfinite(jnp.asarray(obs))), "obs is not finite")
+    else:
+        n = model.obs.matrix.shape[-2]
+        check_shape("obs", obs, (f,), "F")
+        o = jnp.asarray(obs)
+        require(jnp.all((o >= 0) & (o < n)), f"obs holds an outcome outside [0, {n})")
+
+
+def check_step(model: object, obs: object) -> None:
+    """``check_model`` and ``check_observation`` together (the agents' ``validate`` step)."""
+    check_model(model)
+    check_observation(model, obs)

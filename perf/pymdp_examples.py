@@ -101,7 +101,8 @@ def _moved(b):
 
 def run_aifjax(ex: Example, seed: int = 0) -> dict:
     """The aifjax agent in a world sampled from the example's true A and B (pymdp layout)."""
-    st, model = mdp.from_pymdp(ex.A, ex.B, ex.C, ex.D, ex.A_dependencies, ex.B_dependencies)
+    model = mdp.from_pymdp(ex.A, ex.B, ex.C, ex.D, ex.A_dependencies, ex.B_dependencies)
+    st = model.structure
     # what is learned starts from the prior's Dirichlet mean, as pymdp's Agent does
     model = mdp.learned_model(model, _learned(ex))
     agent = make_discrete_agent(st, ex.config)

@@ -55,9 +55,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from aifjax.efe import model_score_fn
-from aifjax.filtering import log_infer_states, log_predict_model
+from aifjax.epistemic import mi_tables
+from aifjax.filtering import log_infer_states, log_predict
 from aifjax.rollout import OneStep, greedy_rollout
-from aifjax.types import EFEComponents
+from aifjax.types import EFETerms
 from traffic_control.aif_reference import (
     AIFTrace,
     info_gain_kernel,
@@ -130,7 +131,7 @@ def settings_score_fn(settings: PaperSettings):
         nl = nxt @ count_means if settings.loads == "expected" else jnp.stack([loads] * 2)
         acts = jnp.eye(2, dtype=belief.dtype)
         return OneStep(
-            g=e, components=EFEComponents(pv=pv, ev=ev, g=e), next_belief=nxt,
+            g=e, components=EFETerms(utility=pv, info_gain=ev, g=e), next_belief=nxt,
             next_aux=(log_cg, nl, acts),
         )  # fmt: skip
 
@@ -178,7 +179,7 @@ def make_aif(
     ) -> tuple[PaperState, Array, AIFTrace]:
         del key  # deterministic
         check_observation("aif", obs)
-        model = core_model(params, mi_estimator)
+        model = core_model(params)
         if cfg.guards:
             post = posterior(params, jnp.exp(state.log_prior), obs)
             log_post = jnp.log(post)
@@ -191,11 +192,13 @@ def make_aif(
         discounts = gamma ** jnp.arange(horizon)  # gamma is a model leaf, not structure
         if core == "load":
             score = load_score_fn(params.lam, rescale=rescale)
-            score_params = (model, params.means[:, 0])  # the load of a state: its mean count
+            table = mi_tables(model.obs, mi_estimator)
+            score_params = (model, params.means[:, 0], table)  # a state's load: its mean count
             aux = loads
         elif core == "model":
             score = model_score_fn(params.lam)
-            score_params = (model, load_shares(loads))  # this tick's shares, held
+            table = mi_tables(model.obs, mi_estimator)
+            score_params = (model, load_shares(loads), table)  # this tick's shares, held
             aux = None
         else:
             score = settings_score_fn(cfg)
@@ -211,7 +214,7 @@ def make_aif(
             return out.components
 
         comps = jax.vmap(policy)(prefixes)
-        pv, ev = comps.pv, comps.ev
+        pv, ev = comps.utility, comps.info_gain
         g = -(pv + params.lam * ev)  # (P,)
         half = prefixes.shape[0] // 2
         best = jnp.stack([jnp.argmin(g[:half]), half + jnp.argmin(g[half:])])  # per first action
@@ -219,9 +222,9 @@ def make_aif(
         action = jnp.where(g_a[0] <= g_a[1], ACTION_NS_GREEN, ACTION_EW_GREEN).astype(jnp.int32)
         if core is not None:
             first, predicted = one_step_terms(
-                model, post, load_shares(loads), params.lam, "dot", rescale
+                model, post, load_shares(loads), params.lam, "dot", rescale, table=table
             )
-            pv0, ev0 = first.pv, first.ev
+            pv0, ev0 = first.utility, first.info_gain
         else:
             _, g0, pv0, ev0, _ = one_step(
                 post, aux[0], loads, l, trans[state.last_action], params.lam, cfg, kernel
@@ -238,7 +241,7 @@ def make_aif(
             lam=jnp.asarray(params.lam, post.dtype),
             action=action,
         )
-        new = PaperState(log_prior=log_predict_model(model, log_post, action), last_action=action)
+        new = PaperState(log_prior=log_predict(model, log_post, action), last_action=action)
         return new, action, trace
 
     return Controller(name="aif", light_policy="every_tick", init=init, step=step)

@@ -39,13 +39,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from aifjax.efe import one_step_efe
+from aifjax.epistemic import mi_tables
 from aifjax.filtering import log_infer_states
 from aifjax.learning import dirichlet_mean, learn_transitions
 from aifjax.model import make_model
 from aifjax.observation import gaussian_obs
 from aifjax.preference import gaussian_log_preference
 from aifjax.rollout import OneStep, RolloutConfig, greedy_rollout
-from aifjax.types import EFEComponents, Model
+from aifjax.types import EFETerms, MITable, Model
 from traffic_control.aif_net_config import (
     DEFAULT_CONFIG,
     AifNetSettings,
@@ -104,7 +105,8 @@ def _conditions(current: Array, yellow: Array, num: int) -> Array:
 
 def score_fn(lam: float, weights: str):
     """The one-step ScoreFn of the rollout: params (model, transitions (P, C, K, K), yellow,
-    choice, state_load), belief (P, K), aux (current green () as a float, loads (P,)).
+    choice, state_load, the information-gain tables of the model's factors), belief (P, K), aux
+    (current green () as a float, loads (P,)).
 
     Each factor's one-step terms are computed once per condition, by the core's `one_step_efe`
     on the factor alone with the C conditions as its actions (PV_fc, EV_fc, q_fc), and an action
@@ -112,19 +114,20 @@ def score_fn(lam: float, weights: str):
     + lambda sum_f EV_f,c(a,f)), the same as predicting every factor through its kernel under a,
     at C x F one-factor predictions a step instead of A x F gathered kernels."""
 
-    def per_factor(model_f: Model, belief_f: Array):
+    def per_factor(model_f: Model, table_f: MITable, belief_f: Array):
         one = jax.tree.map(lambda x: x[None], model_f)  # a one-factor model, actions = conditions
         w = jnp.ones((1,), belief_f.dtype)
-        comps, q = one_step_efe(one, belief_f[None], w, lam)
-        return comps.pv, comps.ev, q[:, 0]  # (C,), (C,), (C, K)
+        comps, q = one_step_efe(one, belief_f[None], w, lam, table=jax.tree.map(
+            lambda x: x[None], table_f))  # fmt: skip
+        return comps.utility, comps.info_gain, q[:, 0]  # (C,), (C,), (C, K)
 
     def score(params, belief: Array, aux) -> OneStep:
-        model, trans, yellow, choice, state_load = params
+        model, trans, yellow, choice, state_load, table = params
         current, loads = aux  # the green as a float: the rollout selects carries by sums
         current = current.astype(jnp.int32)
         n = belief.shape[0]
         pick = jax.nn.one_hot(_conditions(current, yellow, n), NUM_CONDITIONS, dtype=belief.dtype)
-        pv_fc, ev_fc, q_fc = jax.vmap(per_factor)(model._replace(transitions=trans), belief)
+        pv_fc, ev_fc, q_fc = jax.vmap(per_factor)(model._replace(transitions=trans), table, belief)
         if weights == "load":
             w = load_shares(jnp.where(choice, loads, 0.0))
         else:
@@ -134,7 +137,7 @@ def score_fn(lam: float, weights: str):
         g = jnp.where(choice, -(pv + lam * ev), jnp.inf)
         q = jnp.einsum("afc,fck->afk", pick, q_fc)
         nxt = (jnp.arange(n, dtype=belief.dtype), q @ state_load)
-        return OneStep(g=g, components=EFEComponents(pv=pv, ev=ev, g=g), next_belief=q,
+        return OneStep(g=g, components=EFETerms(utility=pv, info_gain=ev, g=g), next_belief=q,
                        next_aux=nxt)  # fmt: skip
 
     return score
@@ -145,7 +148,7 @@ def score_fn_gathered(lam: float, weights: str):
     oracle)."""
 
     def score(params, belief: Array, aux) -> OneStep:
-        model, trans, yellow, choice, state_load = params
+        model, trans, yellow, choice, state_load, table = params
         current, loads = aux
         current = current.astype(jnp.int32)
         n = belief.shape[0]
@@ -156,7 +159,7 @@ def score_fn_gathered(lam: float, weights: str):
             w = load_shares(jnp.where(choice, loads, 0.0))
         else:
             w = choice / jnp.maximum(jnp.sum(choice), 1)
-        comps, q = one_step_efe(m, belief, w.astype(belief.dtype), lam)
+        comps, q = one_step_efe(m, belief, w.astype(belief.dtype), lam, table=table)
         g = jnp.where(choice, comps.g, jnp.inf)
         nxt = (jnp.arange(n, dtype=belief.dtype), q @ state_load)
         return OneStep(g=g, components=comps._replace(g=g), next_belief=q, next_aux=nxt)
@@ -178,7 +181,7 @@ def make_aif_net(
         settings = load_settings(settings or DEFAULT_CONFIG)
     names = tuple(settings.fit.features)
     ms, on = settings.model, settings.online
-    config = RolloutConfig(horizon=ms.horizon, gamma=ms.gamma)
+    config = RolloutConfig(horizon=ms.horizon, discount=ms.gamma)
     score = (score_fn_gathered if gathered else score_fn)(ms.lam, ms.weights)
     label = settings.fit.label
     count_dim = names.index(label) if label in names else None
@@ -210,7 +213,8 @@ def make_aif_net(
         else:
             loads = o[:, count_dim]
         current = jnp.asarray(obs.phase, jnp.int32)
-        sp = (params.model, trans, params.yellow, params.choice, params.state_load)
+        tables = mi_tables(params.model.obs, ms.mi_estimator)  # once a decision, every step's
+        sp = (params.model, trans, params.yellow, params.choice, params.state_load, tables)
         prefixes = _prefixes(n_p, ms.depth)
 
         def policy(prefix):
@@ -231,8 +235,8 @@ def make_aif_net(
         new = AifNetState(log_prior=jnp.log(predicted), prev=post, cond=cond, counts=counts)
         levels = jnp.arange(post.shape[1], dtype=post.dtype)
         trace = AifNetTrace(
-            posterior=post, level=post @ levels, pv=comps.pv[best], ev=comps.ev[best], G=g_a,
-            action=action,
+            posterior=post, level=post @ levels, pv=comps.utility[best],
+            ev=comps.info_gain[best], G=g_a, action=action,
         )  # fmt: skip
         return new, action, trace
 
@@ -305,7 +309,6 @@ def light_params(
                 np.broadcast_to(np.eye(k), (n_p, n_p, k, k)),
                 np.broadcast_to(log_pref, (n_p, k)),
                 init,
-                mi_estimator=settings.model.mi_estimator,
             )
         )
     model = jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *models)

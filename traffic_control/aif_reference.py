@@ -38,7 +38,7 @@ from aifjax.epistemic import gaussian_mi_table
 from aifjax.filtering import log_update
 from aifjax.observation import gaussian_obs, mvn_log_pdf
 from aifjax.rollout import OneStep, Rollout, greedy_efe
-from aifjax.types import EFEComponents
+from aifjax.types import EFETerms
 from traffic_control.aif_scoring import continuation, load_shares
 from traffic_control.controller import Controller
 from traffic_control.model import (
@@ -171,7 +171,7 @@ def score_fn_for(settings: Differences = PUBLISHED):
         loads = nxt @ count_means if settings.loads == "expected" else jnp.stack([weights] * 2)
         return OneStep(
             g=e,
-            components=EFEComponents(pv=pv, ev=kl, g=e),
+            components=EFETerms(utility=pv, info_gain=kl, g=e),
             next_belief=nxt,
             next_aux=(log_cg, loads),
         )
@@ -267,7 +267,7 @@ def make_aif_reference(horizon: int = 500, cycle: bool = True, **differences) ->
         weights = jnp.asarray(obs.count).astype(r.dtype)
         q0 = state.prior if settings.carried_prior else r
         out = rollout(params, r, q0, weights, horizon, cycle, settings)
-        G, pv, kl = out.g, out.components.pv, out.components.ev
+        G, pv, kl = out.g, out.components.utility, out.components.info_gain
         action = jnp.where(G[0] <= G[1], ACTION_NS_GREEN, ACTION_EW_GREEN).astype(jnp.int32)
         trans = transitions(params)
         l = reference_preference(params)

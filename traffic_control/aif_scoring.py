@@ -23,7 +23,7 @@ import jax.numpy as jnp
 
 from aifjax.efe import Contraction, one_step_efe
 from aifjax.rollout import ChoiceFn, OneStep, ScoreFn, argmin_choice
-from aifjax.types import EFEComponents, Model
+from aifjax.types import EFETerms, MITable, Model
 
 Array = jax.Array
 
@@ -46,30 +46,34 @@ def one_step_terms(
     lam: float | Array,
     how: Contraction = "dot",
     rescale: bool = False,
-) -> tuple[EFEComponents, Array]:
+    *,
+    table: MITable | None = None,
+) -> tuple[EFETerms, Array]:
     """``aifjax.efe.one_step_efe``; with ``rescale`` PV and EV are each divided by |its sum over
     the A actions| (a zero sum is left alone) and G = -(PV + lam EV) of the rescaled terms.
-    Returns (EFEComponents with (A,) leaves, predicted beliefs (A, F, S))."""
-    comps, q = one_step_efe(model, belief, weights, lam, how)
+    ``table``: the information-gain tables (``aifjax.epistemic.mi_tables``), as the core's.
+    Returns (EFETerms with (A,) leaves, predicted beliefs (A, F, S))."""
+    comps, q = one_step_efe(model, belief, weights, lam, how, table=table)
     if not rescale:
         return comps, q
-    pv = comps.pv / _nonzero(jnp.abs(jnp.sum(comps.pv)))
-    ev = comps.ev / _nonzero(jnp.abs(jnp.sum(comps.ev)))
-    return EFEComponents(pv=pv, ev=ev, g=-(pv + lam * ev)), q
+    pv = comps.utility / _nonzero(jnp.abs(jnp.sum(comps.utility)))
+    ev = comps.info_gain / _nonzero(jnp.abs(jnp.sum(comps.info_gain)))
+    return EFETerms(utility=pv, info_gain=ev, g=-(pv + lam * ev)), q
 
 
 def load_score_fn(lam: float | Array, how: Contraction = "dot", rescale: bool = False) -> ScoreFn:
     """The rollout's ScoreFn with pragmatic weights from a load carried along it.
 
-    params = (model, state_load (S,)): the load of each state (its mean vehicle count);
+    params = (model, state_load (S,), table): the load of each state (its mean vehicle count)
+    and the information-gain tables (``aifjax.epistemic.mi_tables``, or None);
     belief (F, S); aux = loads (F,), the current load of each factor (the observed counts).
     PV weights = ``load_shares(aux)``; the next aux is the expected load q_af . state_load of each
     predicted factor belief. ``rescale`` as in ``one_step_terms``.
     """
 
-    def score(params: tuple[Model, Array], belief: Array, loads: Array) -> OneStep:
-        model, state_load = params
-        comps, q = one_step_terms(model, belief, load_shares(loads), lam, how, rescale)
+    def score(params: tuple[Model, Array, MITable | None], belief: Array, loads: Array) -> OneStep:
+        model, state_load, table = params
+        comps, q = one_step_terms(model, belief, load_shares(loads), lam, how, rescale, table=table)
         return OneStep(g=comps.g, components=comps, next_belief=q, next_aux=q @ state_load)
 
     return score

@@ -397,7 +397,7 @@ def controller_rollout(horizon: int, cycle: bool = True) -> RolloutConfig:
     )
 
 
-def core_model(model: TrafficModel, mi_estimator: str = "kl") -> Model:
+def core_model(model: TrafficModel) -> Model:
     """The TrafficModel as the core's factorised ``aifjax.Model``: one factor per direction, all
     sharing the Gaussian likelihood and the Eq. 7 preference; ``transitions[d, a]`` moves
     direction d under action a. Callable under jit (the core skips value checks on tracers)."""
@@ -409,5 +409,4 @@ def core_model(model: TrafficModel, mi_estimator: str = "kl") -> Model:
         jnp.swapaxes(transitions(model), 0, 1),
         jnp.broadcast_to(log_pref, belief.shape),
         belief,
-        mi_estimator=mi_estimator,
     )

@@ -35,13 +35,13 @@ def gaussian_factor_params(rng, f: int, s: int, o: int, spread: float = 2.0):
     return means, covs
 
 
-def random_gaussian_model(rng, f=2, s=3, o=2, a=2, dtype=np.float64, estimator="kl", zeros=False):
+def random_gaussian_model(rng, f=2, s=3, o=2, a=2, dtype=np.float64, zeros=False):
     means, covs = gaussian_factor_params(rng, f, s, o)
     obs = [ax.gaussian_obs(means[i].astype(dtype), covs[i].astype(dtype)) for i in range(f)]
     trans = rand_stochastic(rng, (f, a, s, s), zeros=zeros).astype(dtype)
     lp = rng.normal(size=(f, s)).astype(dtype)
     init = rand_stochastic(rng, (f, s)).astype(dtype)
-    return ax.make_model(obs, trans, lp, init, mi_estimator=estimator), dict(
+    return ax.make_model(obs, trans, lp, init), dict(
         means=means, covs=covs, transitions=trans, log_preference=lp, initial=init
     )
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import aifjax as ax
-from aifjax.filtering import predict_model
+from aifjax.filtering import predict
 from tests.aifjax.randmodels import (
     np_mvn_logpdf,
     np_update,
@@ -20,7 +20,7 @@ _OBS = jnp.asarray(np.random.default_rng(1).normal(size=(2, 3)))
 
 @pytest.mark.parametrize("planner", ["greedy", "exhaustive"])
 def test_step__infers_plans_acts_and_traces(planner):
-    cfg = ax.AgentConfig(planner=planner, horizon=20, depth=3, gamma=0.9, lam=0.5)
+    cfg = ax.AgentConfig(planner=planner, horizon=20, depth=3, discount=0.9, lam=0.5)
     agent = ax.make_agent(cfg)
     state = agent.init(_MODEL)
     np.testing.assert_array_equal(state.prior, _MODEL.initial)
@@ -34,7 +34,7 @@ def test_step__infers_plans_acts_and_traces(planner):
         want = ax.greedy_efe(
             ax.model_score_fn(0.5),
             ax.RolloutConfig(20, 0.9),
-            (_MODEL, jnp.ones(2)),
+            (_MODEL, jnp.ones(2), None),
             tr.posterior,
             None,
             2,
@@ -42,15 +42,17 @@ def test_step__infers_plans_acts_and_traces(planner):
         assert tr.policies.shape == (2, 1)
     else:
         want = ax.exhaustive_efe(
-            _MODEL, tr.posterior, ax.enumerate_policies(2, 3), jnp.ones(2), gamma=0.9, lam=0.5
+            _MODEL, tr.posterior, ax.enumerate_policies(2, 3), jnp.ones(2), discount=0.9, lam=0.5
         )
         assert tr.policies.shape == (8, 3)
-    for got_leaf, want_leaf in zip(tr.policy_efe, want, strict=True):
+    for got_leaf, want_leaf in zip(
+        jax.tree.leaves(tr.policy_efe), jax.tree.leaves(want), strict=True
+    ):
         np.testing.assert_allclose(got_leaf, want_leaf, rtol=1e-10)
     # act: first action of the least-G policy; the prior moves through that action
     assert int(action) == int(tr.policies[int(np.argmin(tr.policy_efe.g)), 0])
     assert tr.action == action and action.dtype == jnp.int32
-    np.testing.assert_allclose(new.prior, predict_model(_MODEL, tr.posterior, action))
+    np.testing.assert_allclose(new.prior, predict(_MODEL, tr.posterior, action))
     assert int(new.step) == 1
     np.testing.assert_allclose(tr.action_probs.sum(), 1.0)
     assert tr.predicted.shape == (2, 2, 5) and tr.one_step.g.shape == (2,)
@@ -59,8 +61,8 @@ def test_step__infers_plans_acts_and_traces(planner):
 def test_step__cycle_check_gives_the_plain_planner_s_decision():
     # a random model's greedy rollouts settle into a repeating carry: the cycle-checked planner
     # scores fewer steps and returns the same decision and (to rounding) the same EFE
-    plain = ax.make_agent(ax.AgentConfig(horizon=300, gamma=0.99))
-    config = ax.AgentConfig(horizon=300, gamma=0.99, cycle=8, cycle_from=64)
+    plain = ax.make_agent(ax.AgentConfig(horizon=300, discount=0.99))
+    config = ax.AgentConfig(horizon=300, discount=0.99, cycle=8, cycle_from=64)
     cycled = ax.make_agent(config)
     state = plain.init(_MODEL)
     key = jax.random.key(0)
@@ -68,11 +70,13 @@ def test_step__cycle_check_gives_the_plain_planner_s_decision():
         _, a0, t0 = jax.jit(plain.step)(key, _MODEL, state, obs)
         _, a1, t1 = jax.jit(cycled.step)(key, _MODEL, state, obs)
         assert int(a0) == int(a1)
-        for x, y in zip(t0.policy_efe, t1.policy_efe, strict=True):
+        for x, y in zip(
+            jax.tree.leaves(t0.policy_efe), jax.tree.leaves(t1.policy_efe), strict=True
+        ):
             np.testing.assert_allclose(x, y, rtol=1e-12)
         weights = jnp.ones(2)
         r = ax.greedy_efe(
-            ax.model_score_fn(0.5), config.rollout(), (_MODEL, weights), t1.posterior, None, 2
+            ax.model_score_fn(0.5), config.rollout(), (_MODEL, weights, None), t1.posterior, None, 2
         )
         assert int(np.max(r.scored)) < 300
     with pytest.raises(ValueError, match="cycle must be >= 0"):
@@ -94,7 +98,7 @@ def test_step__categorical_model_with_integer_observations():
 
 def test_step__vmapped_seeds_give_different_draws():
     agent = ax.make_agent(
-        ax.AgentConfig(planner="exhaustive", depth=1, selection="stochastic", precision=1e-3)
+        ax.AgentConfig(planner="exhaustive", depth=1, selection="stochastic", gamma=1e-3)
     )
     state = agent.init(_MODEL)
     keys = jax.random.split(jax.random.key(42), 64)

@@ -15,7 +15,7 @@ _OBS = jnp.asarray([[1, 3], [0, 2], [2, 2], [3, 0]], jnp.int32)
 
 
 def test_trace__carries_q_pi_with_the_habit():
-    agent = ax.make_agent(ax.AgentConfig(planner="exhaustive", depth=2, precision=3.0))
+    agent = ax.make_agent(ax.AgentConfig(planner="exhaustive", depth=2, gamma=3.0))
     log_e = jnp.log(jnp.asarray([0.7, 0.1, 0.1, 0.1]))
     state = agent.init(_MODEL)._replace(log_habit=log_e)
     _, _, tr = agent.step(jax.random.key(0), _MODEL, state, _OBS[0])

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 DOCS = Path(__file__).resolve().parents[2] / "docs"
-PAGES = ("model", "infer", "plan", "act", "learn")
+PAGES = ("model", "infer", "plan", "act", "learn", "from-pymdp")
 
 
 @pytest.mark.parametrize("page", PAGES)

@@ -97,13 +97,13 @@ def test_exhaustive_efe__matches_brute_force(case, dtype):
     pols = ax.enumerate_policies(a, k)
     assert pols.shape == (a**k, k)
     assert {tuple(p) for p in pols} == set(itertools.product(range(a), repeat=k))
-    got = jax.jit(lambda m, b, p, w: ax.exhaustive_efe(m, b, p, w, gamma=0.9, lam=0.5))(
+    got = jax.jit(lambda m, b, p, w: ax.exhaustive_efe(m, b, p, w, discount=0.9, lam=0.5))(
         model, jnp.asarray(b, dtype), pols, jnp.asarray(w, dtype)
     )
     assert got.g.shape == (a**k,) and got.g.dtype == dtype
     want = np_exhaustive(raw, b, pols, w, 0.9, 0.5)
     tol = 2e-4 if dtype == np.float32 else 1e-10
-    np.testing.assert_allclose(np.stack(got, axis=1), want, rtol=tol, atol=tol)
+    np.testing.assert_allclose(np.stack(got[:3], axis=1), want, rtol=tol, atol=tol)
 
 
 def _previous_choice(scores, memory):
@@ -118,18 +118,18 @@ def test_greedy_efe__matches_numpy_loop(kind, lagged):
     rng = np.random.default_rng(2)
     b = rand_stochastic(rng, (2, 5))
     w = np.array([0.3, 0.7])
-    cfg = ax.RolloutConfig(horizon=25, gamma=0.95)
+    cfg = ax.RolloutConfig(horizon=25, discount=0.95)
     rule = _previous_choice if lagged else ax.argmin_choice
     score = ax.model_score_fn(0.5)
-    fn = jax.jit(lambda m, b, w: ax.greedy_efe(score, cfg, (m, w), b, None, 3, choose=rule))
+    fn = jax.jit(lambda m, b, w: ax.greedy_efe(score, cfg, (m, w, None), b, None, 3, choose=rule))
     got = fn(model, jnp.asarray(b), jnp.asarray(w))
     assert got.g.shape == (3,) and got.actions.shape == (3, 25)
     for first in range(3):
         total, comps, actions = np_greedy(raw, b, w, first, 25, 0.95, 0.5, lagged)
         np.testing.assert_array_equal(got.actions[first], actions)
         np.testing.assert_allclose(got.g[first], total, rtol=1e-10)
-        np.testing.assert_allclose(got.components.pv[first], comps[0], rtol=1e-10)
-        np.testing.assert_allclose(got.components.ev[first], comps[1], rtol=1e-10)
+        np.testing.assert_allclose(got.components.utility[first], comps[0], rtol=1e-10)
+        np.testing.assert_allclose(got.components.info_gain[first], comps[1], rtol=1e-10)
         np.testing.assert_allclose(got.components.g[first], total, rtol=1e-10)
 
 
@@ -137,15 +137,17 @@ def test_greedy_efe__horizon_one_equals_depth_one():
     model, _ = _model("categorical", 2, 5, 3, np.float64, seed=4)
     b = model.initial
     w = jnp.array([1.0, 2.0])
-    r = ax.greedy_efe(ax.model_score_fn(0.5), ax.RolloutConfig(horizon=1), (model, w), b, None, 3)
-    e = ax.exhaustive_efe(model, b, ax.enumerate_policies(3, 1), w, gamma=0.99, lam=0.5)
+    r = ax.greedy_efe(
+        ax.model_score_fn(0.5), ax.RolloutConfig(horizon=1), (model, w, None), b, None, 3
+    )
+    e = ax.exhaustive_efe(model, b, ax.enumerate_policies(3, 1), w, discount=0.99, lam=0.5)
     np.testing.assert_allclose(r.g, e.g, rtol=1e-12)
 
 
 def test_exhaustive_efe__rejects_policies_not_2d():
     with pytest.raises(ValueError, match="policies must have shape"):
         m, _ = _model("categorical", 1, 2, 2, np.float64, 0)
-        ax.exhaustive_efe(m, m.initial, np.zeros(3, np.int32), jnp.ones(1), gamma=0.9, lam=0.5)
+        ax.exhaustive_efe(m, m.initial, np.zeros(3, np.int32), jnp.ones(1), discount=0.9, lam=0.5)
 
 
 # ---------------------------------------------------------------- jit, batching, retracing
@@ -155,7 +157,7 @@ _POLS = ax.enumerate_policies(2, 3)
 
 
 def _efe(model, b):
-    return ax.exhaustive_efe(model, b, _POLS, jnp.ones(2), gamma=0.99, lam=0.5)
+    return ax.exhaustive_efe(model, b, _POLS, jnp.ones(2), discount=0.99, lam=0.5)
 
 
 _efe_jit = jax.jit(_efe)
@@ -171,7 +173,7 @@ def test_exhaustive_efe__unchanged_by_jit(x):
     b = jnp.asarray(b / b.sum(axis=1, keepdims=True))
     eager = _efe(_MODEL, b)
     jitted = _efe_jit(_MODEL, b)
-    for e, j in zip(eager, jitted, strict=True):
+    for e, j in zip(jax.tree.leaves(eager), jax.tree.leaves(jitted), strict=True):
         np.testing.assert_allclose(e, j, rtol=1e-12, atol=1e-12)
 
 
@@ -182,7 +184,7 @@ def test_efe__batched_call_equals_loop_and_shares_the_model():
     score = ax.model_score_fn(0.5)
 
     def one(m, b):
-        return ax.greedy_efe(score, cfg, (m, jnp.ones(2)), b, None, 2)
+        return ax.greedy_efe(score, cfg, (m, jnp.ones(2), None), b, None, 2)
 
     batched = jax.jit(jax.vmap(one, in_axes=(None, 0)))(_MODEL, beliefs)
     assert batched.g.shape == (7, 2)
@@ -203,7 +205,7 @@ def test_efe__one_compilation_for_repeated_calls():
 
     def fn(m, b, w):
         traces.append(1)
-        return ax.greedy_efe(ax.model_score_fn(0.5), cfg, (m, w), b, None, 2)
+        return ax.greedy_efe(ax.model_score_fn(0.5), cfg, (m, w, None), b, None, 2)
 
     jf = jax.jit(fn)
     rng = np.random.default_rng(0)
@@ -219,12 +221,12 @@ def test_greedy_efe__float32_stays_float32():
     r = ax.greedy_efe(
         ax.model_score_fn(0.5),
         ax.RolloutConfig(horizon=5),
-        (m32, jnp.ones(2, jnp.float32)),
+        (m32, jnp.ones(2, jnp.float32), None),
         m32.initial,
         None,
         2,
     )
-    assert r.g.dtype == jnp.float32 and r.components.pv.dtype == jnp.float32
+    assert r.g.dtype == jnp.float32 and r.components.utility.dtype == jnp.float32
 
 
 @pytest.mark.parametrize("case", CASES)
@@ -233,9 +235,9 @@ def test_enumerated_efe__equals_exhaustive_on_full_enumeration(case):
     model, _ = _model(kind, f, s, a, np.float64, seed=5)
     b = jnp.asarray(rand_stochastic(np.random.default_rng(6), (f, s), zeros=True))
     w = jnp.linspace(0.5, 1.5, f)
-    fast = jax.jit(lambda m, b, w: enumerated_efe(m, b, k, w, gamma=0.8, lam=0.7))(model, b, w)
-    slow = ax.exhaustive_efe(model, b, ax.enumerate_policies(a, k), w, gamma=0.8, lam=0.7)
-    for x, y in zip(fast, slow, strict=True):
+    fast = jax.jit(lambda m, b, w: enumerated_efe(m, b, k, w, discount=0.8, lam=0.7))(model, b, w)
+    slow = ax.exhaustive_efe(model, b, ax.enumerate_policies(a, k), w, discount=0.8, lam=0.7)
+    for x, y in zip(jax.tree.leaves(fast), jax.tree.leaves(slow), strict=True):
         np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12)
 
 
@@ -247,7 +249,7 @@ def test_one_step_efe__fused_contraction_equals_dot(kind):
     dot_c, dot_q = ax.one_step_efe(model, b, w, 0.5, "dot")
     fus_c, fus_q = jax.jit(lambda m, b, w: ax.one_step_efe(m, b, w, 0.5, "fused"))(model, b, w)
     np.testing.assert_allclose(fus_q, dot_q, rtol=1e-12)
-    for x, y in zip(fus_c, dot_c, strict=True):
+    for x, y in zip(jax.tree.leaves(fus_c), jax.tree.leaves(dot_c), strict=True):
         np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12)
 
 

@@ -11,11 +11,11 @@ import aifjax as ax
 from aifjax.filtering import (
     log_infer_states,
     log_predict,
-    log_predict_model,
+    log_predict_factor,
     log_update,
     predict,
     predict_all_actions,
-    predict_model,
+    predict_factor,
     update,
 )
 from tests.aifjax.randmodels import (
@@ -70,13 +70,13 @@ def test_predict__matches_matmul_and_log_predict(s):
     rng = np.random.default_rng(10 + s)
     b = rand_stochastic(rng, (s,), zeros=True)
     trans = rand_stochastic(rng, (s, s), zeros=True)
-    np.testing.assert_allclose(predict(jnp.asarray(b), jnp.asarray(trans)), b @ trans)
+    np.testing.assert_allclose(predict_factor(jnp.asarray(b), jnp.asarray(trans)), b @ trans)
     with np.errstate(divide="ignore"):
-        got = np.exp(log_predict(jnp.log(jnp.asarray(b)), jnp.asarray(trans)))
+        got = np.exp(log_predict_factor(jnp.log(jnp.asarray(b)), jnp.asarray(trans)))
     np.testing.assert_allclose(got, b @ trans, atol=1e-12)
 
 
-def test_infer_states_and_predict_model__match_numpy_per_factor():
+def test_infer_states_and_predict__match_numpy_per_factor():
     rng = np.random.default_rng(4)
     model, raw = random_gaussian_model(rng, f=2, s=5, o=3, a=3)
     prior = rand_stochastic(rng, (2, 5))
@@ -86,15 +86,15 @@ def test_infer_states_and_predict_model__match_numpy_per_factor():
         want = np_update(prior[f], np_mvn_logpdf(raw["means"][f], raw["covs"][f], x[f]))
         np.testing.assert_allclose(post[f], want, atol=1e-12)
     for a in range(3):
-        got = predict_model(model, post, a)
+        got = predict(model, post, a)
         want = np.stack([post[f] @ raw["transitions"][f, a] for f in range(2)])
         np.testing.assert_allclose(got, want, atol=1e-12)
     np.testing.assert_allclose(
-        predict_all_actions(model, post)[2], predict_model(model, post, 2), atol=1e-14
+        predict_all_actions(model, post)[2], predict(model, post, 2), atol=1e-14
     )
 
 
-def test_log_infer_states_and_log_predict_model__match_numpy_and_the_probability_forms():
+def test_log_infer_states_and_log_predict__match_numpy_and_the_probability_forms():
     rng = np.random.default_rng(7)
     model, raw = random_gaussian_model(rng, f=2, s=5, o=3, a=3)
     prior = rand_stochastic(rng, (2, 5), zeros=True)
@@ -108,7 +108,7 @@ def test_log_infer_states_and_log_predict_model__match_numpy_and_the_probability
         assert np.all(np.isneginf(log_post[f][prior[f] == 0]))  # zero states stay -inf
     np.testing.assert_allclose(np.exp(log_post), ax.infer_states(model, prior, x), atol=1e-12)
     for a in range(3):
-        got = jax.jit(log_predict_model)(model, log_post, a)
+        got = jax.jit(log_predict)(model, log_post, a)
         want = np.stack([np.exp(log_post[f]) @ raw["transitions"][f, a] for f in range(2)])
         np.testing.assert_allclose(np.exp(got), want, atol=1e-12)
 

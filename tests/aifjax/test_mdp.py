@@ -7,6 +7,7 @@ import pytest
 from pymdp import algos, control
 from pymdp.envs import TMaze
 
+import aifjax as ax
 from aifjax import mdp
 from aifjax.mdp_agent import DiscreteAgentConfig, make_discrete_agent
 
@@ -19,7 +20,8 @@ def _tmaze():
     a = [np.asarray(x, np.float64) for x in env.A]
     b = [np.asarray(x, np.float64) for x in env.B]
     d = [np.asarray(x, np.float64) for x in env.D]
-    st, model = mdp.from_pymdp(a, b, C, d, env.A_dependencies, env.B_dependencies)
+    model = mdp.from_pymdp(a, b, C, d, env.A_dependencies, env.B_dependencies)
+    st = model.structure
     return env, a, b, d, st, model
 
 
@@ -27,7 +29,7 @@ def _tmaze():
 def test_infer_states__matches_pymdp_fpi(obs):
     env, a, _, _, st, model = _tmaze()
     prior = (jnp.asarray([0.1, 0.2, 0.3, 0.3, 0.1]), jnp.asarray([0.6, 0.4]))
-    ours = mdp.infer_states(st, model, prior, jnp.asarray(obs))
+    ours = mdp.infer_states(model, prior, jnp.asarray(obs))
     with PYMDP:
         onehots = [jax.nn.one_hot(o, n) for o, n in zip(obs, st.num_obs, strict=True)]
         theirs = algos.run_factorized_fpi(
@@ -41,7 +43,7 @@ def test_infer_states__matches_pymdp_fpi(obs):
 def test_all_policies_efe__matches_pymdp_neg_efe(novelty):
     env, a, b, _, st, model = _tmaze()
     qs = (jnp.asarray([0.1, 0.2, 0.3, 0.3, 0.1]), jnp.asarray([0.6, 0.4]))
-    pols = mdp.enumerate_policies(st.num_controls, 2)
+    pols = ax.enumerate_policies(st.num_controls, 2)
     p_a = [x * 3.0 + 0.5 for x in a]
     p_b = [x * 2.0 + 1.0 for x in b]
     learned = mdp.Learned(
@@ -49,7 +51,7 @@ def test_all_policies_efe__matches_pymdp_neg_efe(novelty):
         tuple(jnp.asarray(np.moveaxis(p, (0, -1), (-1, 0))) for p in p_b),
     )
     current = mdp.learned_model(model, learned) if novelty else model
-    terms = mdp.all_policies_efe(st, current, qs, pols, learned if novelty else None)
+    terms = mdp.all_policies_efe(current, qs, pols, learned if novelty else None)
     a_use = [p / p.sum(0) for p in p_a] if novelty else a
     b_use = [p / p.sum(0) for p in p_b] if novelty else b
     with PYMDP:
@@ -72,7 +74,7 @@ def test_all_policies_efe__matches_pymdp_neg_efe(novelty):
 
 
 def test_enumerate_policies__pymdp_order():
-    ours = mdp.enumerate_policies((5, 1), 2)
+    ours = ax.enumerate_policies((5, 1), 2)
     theirs = control.construct_policies([5, 2], [5, 1], policy_len=2)
     np.testing.assert_array_equal(ours, np.asarray(getattr(theirs, "policy_arr", theirs)))
 
@@ -83,22 +85,23 @@ def test_predict__several_state_and_control_factors_match_numpy():
     b0 = rng.dirichlet(np.ones(2), size=(3, 2))  # (U0, S0, S0)
     b1 = rng.dirichlet(np.ones(3), size=(3, 2, 2, 3))  # (U0, U1, S0, S1, S1)
     a0 = rng.dirichlet(np.ones(4), size=(2, 3)).transpose(2, 0, 1)  # (O, S0, S1)
-    st, model = mdp.make_discrete_model(
+    model = mdp.make_discrete_model(
         [a0], [b0, b1], a_deps=[[0, 1]], b_deps=[[0], [0, 1]], b_controls=[[0], [0, 1]]
     )
+    st = model.structure
     assert st.num_controls == (3, 2)
     q = (jnp.asarray([0.3, 0.7]), jnp.asarray([0.2, 0.5, 0.3]))
-    got = mdp.predict(st, model, q, jnp.asarray([2, 1]))
+    got = mdp.predict(model, q, jnp.asarray([2, 1]))
     want1 = np.einsum("i,j,ijk->k", q[0], q[1], b1[2, 1])
     np.testing.assert_allclose(got[0], np.asarray(q[0]) @ b0[2], rtol=1e-12)
     np.testing.assert_allclose(got[1], want1, rtol=1e-12)
     np.testing.assert_allclose(
-        mdp.expected_obs(st, model, q)[0], np.einsum("oij,i,j->o", a0, q[0], q[1]), rtol=1e-12
+        mdp.expected_obs(model, q)[0], np.einsum("oij,i,j->o", a0, q[0], q[1]), rtol=1e-12
     )
 
 
 def test_learn__matches_numpy_outer_products():
-    _, a, _, _, st, model = _tmaze()
+    _, a, _, _, _, model = _tmaze()
     learned = mdp.Learned(
         tuple(jnp.asarray(x + 1.0) for x in a),
         tuple(jnp.asarray(x + 1.0) for x in model.transitions),
@@ -106,7 +109,7 @@ def test_learn__matches_numpy_outer_products():
     qs = (jnp.asarray([0.1, 0.2, 0.3, 0.3, 0.1]), jnp.asarray([0.6, 0.4]))
     prev = (jnp.asarray([0.5, 0.0, 0.0, 0.5, 0.0]), jnp.asarray([0.5, 0.5]))
     new = mdp.learn(
-        st,
+        model,
         learned,
         jnp.asarray([3, 0, 1]),
         qs,
@@ -168,6 +171,6 @@ def test_bad_shapes__name_the_field():
     with pytest.raises(ValueError, match="a_deps"):
         mdp.make_discrete_model(a, trans, a_deps=[[0], [0, 2], [0, 1]])
     with pytest.raises(ValueError, match="obs"):
-        mdp.infer_states(st, model, model.initial, jnp.asarray([0, 0]))
+        mdp.infer_states(model, model.initial, jnp.asarray([0, 0]))
     with pytest.raises(ValueError, match="policies"):
         make_discrete_agent(st, policies=np.zeros((3, 1, 1), np.int32))

@@ -17,14 +17,15 @@ _CAT = np.array([[0.8, 0.1, 0.3], [0.2, 0.9, 0.7]])  # (O=2, S=3)
 _B = np.stack([np.eye(3), np.roll(np.eye(3), 1, axis=1)])  # stay / advance
 _LP = np.asarray(ax.gaussian_log_preference(_GAUSS, np.array([4.0, -1.0]), np.eye(2)))
 _C = np.array([0.0, 1.0])
-_ST, _MODEL = mdp.make_discrete_model(
+_MODEL = mdp.make_discrete_model(
     [_GAUSS, _CAT], [_B], [_LP, _C], [np.array([0.5, 0.3, 0.2])], a_deps=[[0], [0]]
 )
+_ST = _MODEL.structure
 _OBS = (jnp.asarray([1.8, 0.7]), jnp.asarray(1))
 
 
 def test_infer_states__is_bayes_with_both_modalities():
-    q = mdp.infer_states(_ST, _MODEL, _MODEL.initial, _OBS)[0]
+    q = mdp.infer_states(_MODEL, _MODEL.initial, _OBS)[0]
     lik = np.array([multivariate_normal(_MEANS[j], _COVS[j]).pdf([1.8, 0.7]) for j in range(3)])
     want = np.array([0.5, 0.3, 0.2]) * lik * _CAT[1]
     np.testing.assert_allclose(q, want / want.sum(), rtol=1e-10)
@@ -32,7 +33,7 @@ def test_infer_states__is_bayes_with_both_modalities():
 
 def test_policy_efe__sums_both_modalities_terms():
     q = (jnp.asarray([0.2, 0.5, 0.3]),)
-    terms = mdp.policy_efe(_ST, _MODEL, q, jnp.asarray([[1]]))
+    terms = mdp.policy_efe(_MODEL, q, jnp.asarray([[1]]))
     nxt = np.asarray(q[0]) @ _B[1]
     util = nxt @ _LP + (_CAT @ nxt) @ _C
     info = kernel_mixture_mi(jnp.asarray(nxt), gaussian_mi_table(_GAUSS).kernel) + categorical_mi(

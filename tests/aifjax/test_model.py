@@ -22,9 +22,11 @@ def _parts(rng, f=2, s=3, a=2):
 def test_make_model__builds_stacked_pytree():
     obs, trans, lp, init = _parts(np.random.default_rng(0))
     m = ax.make_model(obs, trans, lp, init)
-    assert m.obs.means.shape == (2, 3, 2) and m.epistemic.kernel.shape == (2, 3, 3)
+    assert m.obs.means.shape == (2, 3, 2) and m.obs.covs.shape == (2, 3, 2, 2)
     assert num_actions(m) == 2
-    np.testing.assert_allclose(m.epistemic.kernel, np.exp(-m.epistemic.divergence))
+    table = ax.mi_tables(m.obs)
+    assert table.kernel.shape == (2, 3, 3)
+    np.testing.assert_allclose(table.kernel, np.exp(-table.divergence))
 
 
 def test_make_model__builds_under_jit_equal_to_eager():

@@ -12,13 +12,14 @@ from tests.aifjax.randmodels import rand_stochastic
 _RNG = np.random.default_rng(0)
 _N = 2  # batch size
 _A = np.stack([rand_stochastic(_RNG, (4, 3)).T for _ in range(2)])  # modality A (O=3, S=4) x 2
-_ST, _MODEL = mdp.make_discrete_model(
+_MODEL = mdp.make_discrete_model(
     [_A[0], rand_stochastic(_RNG, (4, 2, 3)).transpose(2, 0, 1)],
     [rand_stochastic(_RNG, (2, 4, 4)), rand_stochastic(_RNG, (3, 2, 2))],
     [jnp.asarray(_RNG.normal(size=3)), jnp.zeros(3)],
     a_deps=[[0], [0, 1]],
 )
-_POLS = mdp.enumerate_policies(_ST.num_controls, 1)
+_ST = _MODEL.structure
+_POLS = policy.enumerate_policies(_ST.num_controls, 1)
 
 
 def _b(*shape):
@@ -50,20 +51,20 @@ CASES = {
     "likelihood_novelty": (L.likelihood_novelty, (_g(3, 4), _b(4))),
     "transition_novelty": (L.transition_novelty, (_g(4, 4), _b(4), _b(4))),
     "mdp.infer_states": (
-        lambda p0, p1: mdp.infer_states(_ST, _MODEL, (p0, p1), jnp.asarray([1, 2])),
+        lambda p0, p1: mdp.infer_states(_MODEL, (p0, p1), jnp.asarray([1, 2])),
         (_b(4), _b(2)),
     ),
     "mdp.predict": (
-        lambda p0, p1: mdp.predict(_ST, _MODEL, (p0, p1), jnp.asarray([1, 2])),
+        lambda p0, p1: mdp.predict(_MODEL, (p0, p1), jnp.asarray([1, 2])),
         (_b(4), _b(2)),
     ),
     "mdp.all_policies_efe": (
-        lambda p0, p1: mdp.all_policies_efe(_ST, _MODEL, (p0, p1), _POLS),
+        lambda p0, p1: mdp.all_policies_efe(_MODEL, (p0, p1), _POLS),
         (_b(4), _b(2)),
     ),
     "mdp.learn": (
         lambda p0, p1: mdp.learn(
-            _ST,
+            _MODEL,
             mdp.Learned(
                 (jnp.asarray(_A[0]) + 1.0, None), (jnp.asarray(_MODEL.transitions[0]) + 1.0, None)
             ),
@@ -107,12 +108,12 @@ def test_dtypes__are_kept(dtype):
 def test_contract__dot_and_fused_agree():
     import dataclasses
 
-    dot = dataclasses.replace(_ST, contract="dot")
+    dot = _MODEL._replace(structure=dataclasses.replace(_ST, contract="dot"))
     qs = (jnp.full((4,), 0.25), jnp.asarray([0.3, 0.7]))
-    a = mdp.all_policies_efe(_ST, _MODEL, qs, _POLS)
-    b = mdp.all_policies_efe(dot, _MODEL, qs, _POLS)
+    a = mdp.all_policies_efe(_MODEL, qs, _POLS)
+    b = mdp.all_policies_efe(dot, qs, _POLS)
     for x, y in zip(a, b, strict=True):
         np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-14)
-    post = mdp.infer_states(dot, _MODEL, qs, jnp.asarray([1, 2]))
-    for x, y in zip(post, mdp.infer_states(_ST, _MODEL, qs, jnp.asarray([1, 2])), strict=True):
+    post = mdp.infer_states(dot, qs, jnp.asarray([1, 2]))
+    for x, y in zip(post, mdp.infer_states(_MODEL, qs, jnp.asarray([1, 2])), strict=True):
         np.testing.assert_allclose(x, y, rtol=1e-12)

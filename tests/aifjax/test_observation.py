@@ -27,12 +27,16 @@ def test_mvn_log_pdf__matches_scipy(s, o, dtype):
     np.testing.assert_allclose(got, np_mvn_logpdf(means, covs, x), rtol=tol, atol=tol)
 
 
-def test_gaussian_obs__precomputes_cholesky_and_log_det():
+def test_cholesky_factors__reproduce_the_covariances_and_log_det():
+    from aifjax.observation import cholesky_factors
+
     rng = np.random.default_rng(0)
     covs = rand_spd(rng, (4,), 3)
     obs = ax.gaussian_obs(rng.normal(size=(4, 3)), covs)
-    np.testing.assert_allclose(obs.chol @ np.swapaxes(obs.chol, -1, -2), covs, atol=1e-12)
-    np.testing.assert_allclose(obs.log_det, np.linalg.slogdet(covs)[1], atol=1e-12)
+    assert obs._fields == ("means", "covs")  # nothing derived is a leaf
+    chol, log_det = cholesky_factors(obs.covs)
+    np.testing.assert_allclose(chol @ np.swapaxes(chol, -1, -2), covs, atol=1e-12)
+    np.testing.assert_allclose(log_det, np.linalg.slogdet(covs)[1], atol=1e-12)
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])

@@ -6,8 +6,13 @@ import numpy as np
 import pytest
 from pymdp import control
 
-from aifjax.mdp import enumerate_policies
-from aifjax.policy import action_marginals, policy_posterior, select_action, select_actions
+from aifjax.policy import (
+    action_marginals,
+    enumerate_policies,
+    policy_posterior,
+    select_action,
+    select_actions,
+)
 
 
 def test_policy_posterior__matches_numpy_softmax_with_habit():

@@ -24,7 +24,7 @@ def test_exhaustive_efe__matches_pymdp_utility_and_info_gain(f, s, o, a, k):
     lp = np.stack([ax.categorical_log_preference(obs[i], log_c[i]) for i in range(f)])
     model = ax.make_model(obs, trans, lp, qs)
     policies = ax.enumerate_policies(a, k)
-    ours = ax.exhaustive_efe(model, jnp.asarray(qs), policies, jnp.ones(f), gamma=1.0, lam=1.0)
+    ours = ax.exhaustive_efe(model, jnp.asarray(qs), policies, jnp.ones(f), discount=1.0, lam=1.0)
 
     # pymdp: B[f][s', s, u] (column convention), one control factor per state factor; the joint
     # action a drives every factor with its own control a, so a policy row is (a,) * F.
@@ -54,6 +54,6 @@ def test_exhaustive_efe__matches_pymdp_utility_and_info_gain(f, s, o, a, k):
     info_fn = jax.jit(lambda p: pymdp_terms(p, False, True))
     for p, pol in enumerate(policies):
         pol_arr = jnp.asarray(np.repeat(pol[:, None], f, axis=1))  # (K, F)
-        np.testing.assert_allclose(ours.pv[p], util_fn(pol_arr), atol=1e-5, rtol=0)
-        np.testing.assert_allclose(ours.ev[p], info_fn(pol_arr), atol=1e-5, rtol=0)
+        np.testing.assert_allclose(ours.utility[p], util_fn(pol_arr), atol=1e-5, rtol=0)
+        np.testing.assert_allclose(ours.info_gain[p], info_fn(pol_arr), atol=1e-5, rtol=0)
         np.testing.assert_allclose(-ours.g[p], util_fn(pol_arr) + info_fn(pol_arr), atol=1e-5)

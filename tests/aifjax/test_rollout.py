@@ -32,7 +32,7 @@ def _scalar_score(params, pos, aux):
 
 @pytest.mark.parametrize("rule", list(RULES))
 def test_greedy_rollout__threads_custom_aux_and_belief(rule):
-    cfg = ax.RolloutConfig(horizon=12, gamma=0.9)
+    cfg = ax.RolloutConfig(horizon=12, discount=0.9)
     lagged = rule == "previous"
     got = jax.jit(
         lambda p, b, x: ax.greedy_efe(_scalar_score, cfg, p, b, x, 2, choose=RULES[rule])
@@ -97,8 +97,8 @@ def _ring_period(cells, first, lagged, horizon):
 @pytest.mark.parametrize("rule", list(RULES))
 @pytest.mark.parametrize("cells", [1, 2, 3, 5, 7])
 def test_greedy_rollout__cycle_equals_plain_scan_and_stops_early(cells, rule):
-    plain = ax.RolloutConfig(horizon=60, gamma=0.97)
-    cycled = ax.RolloutConfig(horizon=60, gamma=0.97, cycle=8, cycle_from=16)
+    plain = ax.RolloutConfig(horizon=60, discount=0.97)
+    cycled = ax.RolloutConfig(horizon=60, discount=0.97, cycle=8, cycle_from=16)
     lagged = rule == "previous"
     run = jax.jit(greedy_rollout, static_argnums=(0, 1, 7))
     for first in range(2):
@@ -117,9 +117,11 @@ def test_greedy_rollout__cycle_equals_plain_scan_and_stops_early(cells, rule):
 
 def test_greedy_rollout__cycle_never_found_scores_every_step():
     # _scalar_score drifts (aux grows without bound): no carry ever repeats
-    cfg = ax.RolloutConfig(horizon=30, gamma=0.9, cycle=4, cycle_from=8)
+    cfg = ax.RolloutConfig(horizon=30, discount=0.9, cycle=4, cycle_from=8)
     got = ax.greedy_efe(_scalar_score, cfg, 3.0, 0.0, 0.0, 2)
-    want = ax.greedy_efe(_scalar_score, ax.RolloutConfig(horizon=30, gamma=0.9), 3.0, 0.0, 0.0, 2)
+    want = ax.greedy_efe(
+        _scalar_score, ax.RolloutConfig(horizon=30, discount=0.9), 3.0, 0.0, 0.0, 2
+    )
     np.testing.assert_array_equal(got.scored, [30, 30])
     np.testing.assert_array_equal(got.actions, want.actions)
     np.testing.assert_allclose(got.g, want.g, rtol=1e-12)
@@ -139,7 +141,7 @@ def test_greedy_rollout__cycle_with_short_horizons(horizon):
 @pytest.mark.parametrize("cycle", [0, 8])
 def test_greedy_rollout__prefix_is_applied_then_greedy(cycle):
     prefix = jnp.asarray([1, 1, 0], jnp.int32)
-    cfg = ax.RolloutConfig(horizon=12, gamma=0.9, cycle=cycle)
+    cfg = ax.RolloutConfig(horizon=12, discount=0.9, cycle=cycle)
     got = greedy_rollout(_scalar_score, cfg, 3.0, 0.0, 0.0, prefix, choose=_previous_choice)
     pos, aux, g, acts, prev = 0.0, 0.0, 0.0, [], 1
     for t in range(12):
@@ -159,8 +161,8 @@ def test_greedy_rollout__prefix_is_applied_then_greedy(cycle):
 def test_rollout_config__rejects_bad_values():
     with pytest.raises(ValueError, match="horizon"):
         ax.RolloutConfig(horizon=0)
-    with pytest.raises(ValueError, match="gamma"):
-        ax.RolloutConfig(gamma=1.5)
+    with pytest.raises(ValueError, match="discount"):
+        ax.RolloutConfig(discount=1.5)
     with pytest.raises(ValueError, match="cycle must be >= 0"):
         ax.RolloutConfig(cycle=-1)
     with pytest.raises(ValueError, match="cycle_from must be >= 0"):

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from aifjax.filtering import infer_states, predict_model
+from aifjax.filtering import infer_states, predict
 from aifjax.learning import learn_model_transitions
 from aifjax.smoothing import learn_transitions_smoothed, smooth
 from tests.aifjax.randmodels import random_categorical_model
@@ -51,7 +51,7 @@ def test_smooth__matches_brute_force_enumeration():
         post = infer_states(_MODEL, belief, _OBS[t])
         np.testing.assert_allclose(out.filtered[t], post, atol=1e-12)
         if t < 3:
-            belief = predict_model(_MODEL, post, _ACTS[t])
+            belief = predict(_MODEL, post, _ACTS[t])
     np.testing.assert_allclose(out.marginals[-1], out.filtered[-1])
 
 

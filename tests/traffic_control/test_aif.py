@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from scipy.special import logsumexp
 from scipy.stats import multivariate_normal
 
+from aifjax.epistemic import mi_tables
 from traffic_control.aif import make_aif
 from traffic_control.model import core_model
 from traffic_control.model_file import load_model
@@ -172,8 +173,9 @@ def test_information_gain__bounds_bracket_monte_carlo(model):
     """The pairwise-distance estimates bound a Monte Carlo estimate of I(S; O)."""
     rng = np.random.default_rng(3)
     means, sig = np.asarray(model.means), np.asarray(model.sigmas)
-    upper_k = np.asarray(core_model(model, "kl").epistemic.kernel[0])
-    lower_k = np.asarray(core_model(model, "bhattacharyya").epistemic.kernel[0])
+    obs = core_model(model).obs
+    upper_k = np.asarray(mi_tables(obs, "kl").kernel[0])
+    lower_k = np.asarray(mi_tables(obs, "bhattacharyya").kernel[0])
     dists = [multivariate_normal(means[j], sig[j]) for j in range(6)]
     for _ in range(3):
         q = rng.dirichlet(np.ones(6))

@@ -162,7 +162,7 @@ def test_rollout__stops_scoring_at_its_cycle_and_matches_the_plain_scan(spec):
     assert int(np.min(every_step.scored)) == 500
     np.testing.assert_array_equal(got.actions, want.actions)
     np.testing.assert_allclose(got.g, want.g, rtol=1e-13)
-    np.testing.assert_allclose(got.components.ev, want.components.ev, rtol=1e-13)
+    np.testing.assert_allclose(got.components.info_gain, want.components.info_gain, rtol=1e-13)
     assert int(np.max(got.scored)) <= 200 and int(np.min(want.scored)) == 500
 
 

@@ -47,8 +47,8 @@ def test_one_step_terms__rescale_divides_by_the_sum_over_actions(kind):
     pv, ev, _, want_q = np_one_step(raw, b, w, 0.5)
     pv, ev = pv / abs(pv.sum()), ev / abs(ev.sum())
     np.testing.assert_allclose(q, want_q, atol=1e-12)
-    np.testing.assert_allclose(got.pv, pv, rtol=1e-10)
-    np.testing.assert_allclose(got.ev, ev, rtol=1e-10)
+    np.testing.assert_allclose(got.utility, pv, rtol=1e-10)
+    np.testing.assert_allclose(got.info_gain, ev, rtol=1e-10)
     np.testing.assert_allclose(got.g, -(pv + 0.5 * ev), rtol=1e-10)
 
 
@@ -64,8 +64,8 @@ def test_one_step_terms__a_zero_sum_is_left_alone():
     model, _ = _model("gaussian", 1, 3, 2, np.float64, seed=5)
     model = model._replace(log_preference=jnp.zeros_like(model.log_preference))  # PV = 0
     got, _ = one_step_terms(model, model.initial, jnp.ones(1), 0.5, rescale=True)
-    np.testing.assert_array_equal(got.pv, [0.0, 0.0])
-    assert np.all(np.isfinite(got.ev))
+    np.testing.assert_array_equal(got.utility, [0.0, 0.0])
+    assert np.all(np.isfinite(got.info_gain))
 
 
 def test_load_shares__shares_of_the_total_and_equal_at_zero_load():
@@ -80,17 +80,17 @@ def test_load_score_fn__lagged_rollout_matches_numpy_loop(rescale):
     rng = np.random.default_rng(15)
     b = rand_stochastic(rng, (2, 5))
     loads, state_load = np.array([4.0, 9.0]), np.linspace(0.0, 20.0, 5)
-    cfg = ax.RolloutConfig(horizon=20, gamma=0.95)
+    cfg = ax.RolloutConfig(horizon=20, discount=0.95)
     score = load_score_fn(0.5, rescale=rescale)
-    params = (model, jnp.asarray(state_load))
+    params = (model, jnp.asarray(state_load), None)
     got = jax.jit(lambda m, b, x: ax.greedy_efe(score, cfg, params, b, x, 3, choose=lagged_choice))(
         model, jnp.asarray(b), jnp.asarray(loads)
     )
     for first in range(3):
         comps, actions = np_load_greedy(raw, b, loads, state_load, first, 20, 0.95, 0.5, rescale)
         np.testing.assert_array_equal(got.actions[first], actions)
-        np.testing.assert_allclose(got.components.pv[first], comps[0], rtol=1e-10)
-        np.testing.assert_allclose(got.components.ev[first], comps[1], rtol=1e-10)
+        np.testing.assert_allclose(got.components.utility[first], comps[0], rtol=1e-10)
+        np.testing.assert_allclose(got.components.info_gain[first], comps[1], rtol=1e-10)
 
 
 def test_load_score_fn__jit_equals_eager_and_vmap_equals_loop():
@@ -98,7 +98,7 @@ def test_load_score_fn__jit_equals_eager_and_vmap_equals_loop():
     rng = np.random.default_rng(17)
     beliefs = jnp.asarray(rand_stochastic(rng, (4, 2, 5)))
     loads = jnp.asarray(rng.uniform(0, 10, (4, 2)))
-    params = (model, jnp.linspace(0.0, 8.0, 5))
+    params = (model, jnp.linspace(0.0, 8.0, 5), None)
     score = load_score_fn(jnp.asarray(0.5), rescale=True)  # lam may be a traced model leaf
     cfg = ax.RolloutConfig(horizon=12)
 

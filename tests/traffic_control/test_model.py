@@ -10,7 +10,7 @@ import pytest
 from scipy.stats import multivariate_normal
 
 import aifjax as ax
-from aifjax.epistemic import gaussian_mi_table
+from aifjax.epistemic import gaussian_mi_table, mi_tables
 from sumo_bridge.config import ConfigError, read_toml
 from traffic_control.model import (
     core_model,
@@ -141,7 +141,7 @@ def test_load_model__names_file(tmp_path):
 
 def test_core_model__one_factor_per_direction_and_jit_equals_eager():
     m = load_model().model
-    cm = core_model(m, "bhattacharyya")
+    cm = core_model(m)
     obs = ax.gaussian_obs(m.means, m.sigmas)
     lp = ax.gaussian_log_preference(obs, m.pref_mean, m.pref_cov)
     trans = transitions(m)  # (A, D, S, S)
@@ -152,9 +152,9 @@ def test_core_model__one_factor_per_direction_and_jit_equals_eager():
             np.testing.assert_array_equal(cm.transitions[d, a], trans[a, d])
     np.testing.assert_array_equal(cm.initial, m.initial_belief)
     want_k = gaussian_mi_table(obs, "bhattacharyya").kernel
-    np.testing.assert_allclose(cm.epistemic.kernel[1], want_k, rtol=1e-12)
+    np.testing.assert_allclose(mi_tables(cm.obs, "bhattacharyya").kernel[1], want_k, rtol=1e-12)
     # the reference controller's Eq. 7 (inverse and slogdet) agrees with the core's to rounding
     np.testing.assert_allclose(log_preference(m), lp, rtol=1e-13)
-    jitted = jax.jit(core_model, static_argnums=1)(m, "bhattacharyya")
+    jitted = jax.jit(core_model)(m)
     for e, j in zip(jax.tree.leaves(cm), jax.tree.leaves(jitted), strict=True):
         np.testing.assert_allclose(j, e, rtol=1e-12, atol=1e-300)
