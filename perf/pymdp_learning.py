@@ -102,8 +102,9 @@ def _rollout_case(name, built, log_c, p_a, p_b, config, steps, seed):
         )
         env = _pymdp_env(name)
         # pymdp's rollout starts its action carry as int32, but its actions are int64 under
-        # float64 (a scan carry mismatch): start it as int64
-        start = {"action": -jnp.ones((1, len(st.num_states)), jnp.int64)}
+        # float64 (a scan carry mismatch): start it as its actions' integer type
+        int_ = jax.dtypes.canonicalize_dtype(jnp.int64)  # int32 unless float64 is on
+        start = {"action": -jnp.ones((1, len(st.num_states)), int_)}
         _, info = jax.jit(
             lambda k: pymdp_rollout(theirs_agent, env, steps - 1, k, initial_carry=start)
         )(key)
