@@ -115,8 +115,9 @@ def _rollout_case(name, built, log_c, p_a, p_b, config, steps, seed):
     n = steps
     if differ.size:
         t = int(differ[0])
-        top = np.sort(np.asarray(traj.trace.q_pi[t]))[-2:]
-        if top[1] - top[0] < 1e-12:
+        q = np.asarray(traj.trace.q_pi[t])
+        top = np.sort(q)[-2:]
+        if top[1] - top[0] < 100 * np.finfo(q.dtype).eps:
             n = t + 1
             name = f"{name} (to the tie at step {t})"
     traj = jax.tree.map(lambda x: x[:n], traj)
