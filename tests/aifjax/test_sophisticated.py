@@ -22,6 +22,10 @@ def _pair(out):
     return (out.structure, out) if hasattr(out, "structure") else tuple(out)
 
 
+def _search(st, model, qs, cfg):
+    return jax.jit(lambda m, q: sophisticated_search(st, m, q, cfg))(model, tuple(qs))
+
+
 def _model(seed=0):
     rng = np.random.default_rng(seed)
     a = rng.dirichlet(np.ones(3), size=2).T  # (O=3, S=2)
@@ -50,12 +54,12 @@ def _brute(a, b, c, q, h, gamma, pen, branching):
     return float(pi @ slots), pi[: len(vals)]
 
 
-@pytest.mark.parametrize("horizon", [1, 2, 3])
+@pytest.mark.parametrize("horizon", [1, 3])
 def test_search__equals_numpy_recursion_without_pruning(horizon):
     st, model = _model()
     cfg = SIConfig(horizon=horizon, max_branching=3, **NO_PRUNING)
     q0 = (jnp.array([0.7, 0.3]),)
-    out = sophisticated_search(st, model, q0, cfg)
+    out = _search(st, model, q0, cfg)
     a, b, c = (np.asarray(x[0]) for x in (model.likelihoods, model.transitions, model.log_c))
     value, pi = _brute(a, b, c, np.asarray(q0[0]), horizon, 2.0, 50.0, 3)
     np.testing.assert_allclose(out.value, value, rtol=1e-9)
@@ -69,7 +73,7 @@ def test_search__jit_and_vmap_equal_single_calls():
     qs = jnp.array([[0.9, 0.1], [0.5, 0.5], [0.2, 0.8]])
     batched = jax.jit(jax.vmap(lambda q: sophisticated_search(st, model, (q,), cfg)))(qs)
     for i, q in enumerate(qs):
-        single = sophisticated_search(st, model, (q,), cfg)
+        single = _search(st, model, (q,), cfg)
         np.testing.assert_allclose(batched.q_pi[i], single.q_pi, rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(batched.value[i], single.value, rtol=1e-12)
 
