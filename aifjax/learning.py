@@ -42,6 +42,7 @@ import numpy as np
 from jax.scipy.special import digamma
 
 from aifjax.observation import gaussian_obs
+from aifjax.reductions import small_sum
 from aifjax.types import Array, GaussianObs
 
 # pymdp clips Dirichlet parameters at float64 machine epsilon before dividing or taking logs.
@@ -51,7 +52,7 @@ _TINY = float(np.finfo(np.float64).eps)
 def dirichlet_mean(p: Array, axis: int = 0) -> Array:
     """Expected categorical probabilities of Dirichlet concentrations p, over ``axis``."""
     p = jnp.clip(p, _TINY)
-    return p / jnp.sum(p, axis=axis, keepdims=True)
+    return p / small_sum(p, axis, keepdims=True)
 
 
 def _check_rates(lr: float | Array, forget: float | Array) -> None:
@@ -140,7 +141,7 @@ def learn_model_transitions(
     """``learn_transitions`` for every factor of a ``Model``: p_b (F, A, S, S), beliefs (F, S).
 
     The joint action ``action`` () selects ``transitions[f, action]`` in every factor, as
-    ``aifjax.filtering.predict_model`` does; ``dirichlet_mean(p_b, -1)`` is the new transitions.
+    ``aifjax.filtering.predict`` does; ``dirichlet_mean(p_b, -1)`` is the new transitions.
     """
     if np.ndim(p_b) != 4:
         raise ValueError(f"p_b must have shape (F, A, S, S), got shape {np.shape(p_b)}")

@@ -21,11 +21,14 @@ actions, a greedy rollout of H = 500 with gamma = 0.99 for each first action, fl
   ``infer_policies`` + ``sample_action``), at batch 1 and 400. Both return what pymdp's step
   returns (the action and every policy's EFE; aifjax also the carried prior);
   ``..._full_trace`` times aifjax returning its whole ``AgentTrace``.
-- ``learning_step``: the full categorical agent step with Dirichlet learning of the likelihoods
-  and transitions, aifjax (``aifjax.mdp_agent``) vs pymdp 1.0, at batch 1 and 1,024
-  (``perf.efe_learning``).
+- ``tmaze_step``, ``grid_world_step``: the full agent step (prior, inference, planning,
+  learning, action) on pymdp's T-maze and grid world, aifjax (``aifjax.mdp_agent``) vs pymdp
+  1.0's ``infer_and_plan``, float32, at batch 1, 64, 1,024 and 4,096, with XLA's peak-memory
+  estimate of each compiled step; ``{example}_{infer,plan,learn}`` each stage alone at batch
+  1,024 (``perf.efe_learning``).
 
-Ratios against the baselines come from the one run (``TARGETS``).
+Ratios against the baselines come from the one run (``TARGETS``). ``quick``: only the
+pymdp-example steps at batch 1 (a smoke run for the tests).
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from perf.efe_learning import learning_cases
+from perf.efe_learning import stage_cases, step_cases
 from perf.timing import machine_info, time_jax, time_numpy
 
 HORIZON = 500
@@ -50,9 +53,14 @@ TARGETS = (
     ("categorical_step_depth1", "pymdp", 400, 3.0),
     ("categorical_step_depth3", "pymdp", 1, 3.0),
     ("categorical_step_depth3", "pymdp", 400, 3.0),
-    ("learning_step", "pymdp", 1, 1.0),
-    ("learning_step", "pymdp", 1024, 1.0),
+    *(
+        (f"{example}_step", "pymdp", batch, target)
+        for example in ("tmaze", "grid_world")
+        for batch, target in ((1, 1.0), (64, None), (1024, 3.0), (4096, 3.0))
+    ),
 )
+STEP_BATCHES = (1, 64, 1024, 4096)
+STAGE_BATCH = 1024
 
 
 class NumpyModel(NamedTuple):
@@ -179,7 +187,7 @@ def aifjax_categorical(model: Any, depth: int, how: str = "dot"):
     lp = np.stack([np.asarray(ax.categorical_log_preference(obs[f], log_c[f])) for f in range(2)])
     cat = ax.make_model(obs, trans, lp, init)
     agent = ax.make_agent(
-        ax.AgentConfig(planner="exhaustive", depth=depth, gamma=1.0, lam=1.0, contract=how)
+        ax.AgentConfig(planner="exhaustive", depth=depth, discount=1.0, lam=1.0, contract=how)
     )
     full = jax.jit(jax.vmap(agent.step, in_axes=(0, None, 0, 0)))
 
@@ -228,7 +236,8 @@ def pymdp_categorical(model: Any, depth: int, batch: int):
 
 
 def compute_ratios(cases: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Speed-up of aifjax over each baseline case of the same name, per decision."""
+    """Speed-up of aifjax over each baseline case of the same name, per decision (target None:
+    printed for information)."""
     by_key = {(c["impl"], c["name"], c["batch"]): c for c in cases}
     out = []
     for name, base_impl, batch, target in TARGETS:
@@ -249,34 +258,26 @@ def compute_ratios(cases: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "speedup": speedup,
                 "speedup_fastest": fastest,
                 "target": target,
-                "met": bool(speedup >= target),
+                "met": None if target is None else bool(speedup >= target),
             }
         )
     return out
 
 
-def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, Any]:
-    """Every case; returns {"machine", "cases", "ratios"} (the JSON the entry point writes)."""
-    import jax
-    import jax.numpy as jnp
-
-    from traffic_control.types import Observation
-
-    horizon = 20 if quick else None  # None: the model file's horizon (500)
-    batches = (1, 2) if quick else (1, 8, 64, 512)
-    pymdp_batches = (1, 2) if quick else (1, 400)
-    repeats, np_repeats = (3, 1) if quick else (50, 5)
-
-    ref_step, ref_init, model = controller_case("aif_reference", horizon)
-    every_step, _, _ = controller_case("aif_reference", horizon, cycle=False)
-    aif_step, aif_init, _ = controller_case("aif", horizon)
-    h = horizon or HORIZON
+def run(
+    quick: bool = False, log: Callable[[str], None] = print, cases: str = "all"
+) -> dict[str, Any]:
+    """The cases (``cases``: "all", "controllers" or "pymdp"); returns {"machine", "cases",
+    "ratios"} (the JSON the entry point writes). ``quick``: the pymdp-example steps at batch 1
+    only."""
+    if cases not in ("all", "controllers", "pymdp"):
+        raise ValueError(f"cases must be 'all', 'controllers' or 'pymdp', got {cases!r}")
+    repeats = 3 if quick else 50
     machine = machine_info()
-    machine["shapes"] = {"D": 2, "S": 6, "O": 3, "A": 2, "H": h, "gamma": float(model.gamma)}
     log(f"machine: {json.dumps(machine)}")
-    cases: list[dict[str, Any]] = []
+    which, cases = cases, []
 
-    def add(impl, name, batch, stats, compile_s=None, variant=None):
+    def add(impl, name, batch, stats, compile_s=None, variant=None, peak=None, kernels=None):
         us, us_min = stats
         cases.append(
             {
@@ -289,18 +290,68 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
                 "us_per_decision_min": us_min / batch,
                 "compile_s": compile_s,
                 "variant": variant,
+                "peak_bytes": peak,
+                "kernels": kernels,
             }
         )
         extra = "" if compile_s is None else f"  (first call incl. compile {compile_s:.2f} s)"
         extra += "" if variant is None else f" [{variant}]"
+        extra += "" if peak is None else f" peak {peak / 2**20:.2f} MiB"
+        extra += "" if kernels is None else f" kernels {kernels}"
         log(
             f"{impl:>7} {name:<26} batch {batch:>4}: median {us:12.1f} us/call "
             f"{us / batch:10.2f} us/decision (fastest {us_min / batch:10.2f}){extra}"
         )
 
+    have_pymdp = _have_pymdp(log)
+    if not quick and which != "pymdp":
+        machine["shapes"], model = _controller_cases(repeats, add, log)
+        rng = np.random.default_rng(1)
+        _categorical_cases(model, (1, 400), repeats, rng, add, have_pymdp)
+    if which != "controllers":
+        step_cases((1,) if quick else STEP_BATCHES, repeats, have_pymdp, add)
+    if not quick and which != "controllers" and have_pymdp:
+        for example in ("tmaze", "grid_world"):
+            stage_cases(example, STAGE_BATCH, repeats, add)
+
+    ratios = compute_ratios(cases)
+    numpy_cases = [c for c in cases if c["impl"] == "numpy"]
+    for c in cases:
+        if c["name"] == "aif" and numpy_cases:
+            log(
+                f"information: aif controller vs numpy (the reference decision) at batch "
+                f"{c['batch']}: {numpy_cases[0]['us_per_decision'] / c['us_per_decision']:.1f}x "
+                "on medians"
+            )
+    for r in ratios:
+        status = (
+            "for information"
+            if r["target"] is None
+            else f"target {r['target']:.0f}x on medians, {'met' if r['met'] else 'NOT met'}"
+        )
+        log(
+            f"ratio {r['name']} vs {r['baseline']} at batch {r['batch']}: "
+            f"{r['speedup']:.1f}x on medians, {r['speedup_fastest']:.1f}x on fastest repeats "
+            f"({status})"
+        )
+    return {"machine": machine, "cases": cases, "ratios": ratios}
+
+
+def _controller_cases(repeats: int, add, log) -> tuple[dict[str, Any], Any]:
+    """The shipped controllers, the dispatch floor and the numpy loop (float64); returns the
+    shapes timed and the model."""
+    import jax
+    import jax.numpy as jnp
+
+    from traffic_control.types import Observation
+
+    ref_step, ref_init, model = controller_case("aif_reference", None)
+    every_step, _, _ = controller_case("aif_reference", None, cycle=False)
+    aif_step, aif_init, _ = controller_case("aif", None)
+    h = HORIZON
     rng = np.random.default_rng(0)
     floor_fn = jax.jit(lambda k, p, s, o: s)
-    for batch in batches:
+    for batch in (1, 8, 64, 512):
         raw = random_observations(rng, batch)
         obs = Observation(*(jnp.asarray(x) for x in raw))
         keys = jax.random.split(jax.random.key(0), batch)
@@ -321,27 +372,9 @@ def run(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, An
     prior = np.asarray(model.initial_belief)
     one = (np.array([12, 25]), np.array([30000.0, 55000.0]), np.array([1, 2]))
     numpy_reference_decision(nm, prior, *one, horizon=2)  # warm-up: the scipy import
-    us = time_numpy(numpy_reference_decision, (nm, prior, *one, h), np_repeats)
+    us = time_numpy(numpy_reference_decision, (nm, prior, *one, h), 5)
     add("numpy", "aif_reference", 1, us)
-    _categorical_cases(model, pymdp_batches, repeats, rng, quick, add, log)
-    learning_cases((1, 2) if quick else (1, 1024), repeats, _have_pymdp(log), add)
-
-    ratios = compute_ratios(cases)
-    numpy_us = next(c for c in cases if c["impl"] == "numpy")["us_per_decision"]
-    for c in cases:
-        if c["name"] == "aif":
-            log(
-                f"information: aif controller vs numpy (the reference decision) at batch "
-                f"{c['batch']}: {numpy_us / c['us_per_decision']:.1f}x on medians"
-            )
-    for r in ratios:
-        status = "met" if r["met"] else "NOT met"
-        log(
-            f"ratio {r['name']} vs {r['baseline']} at batch {r['batch']}: "
-            f"{r['speedup']:.1f}x on medians, {r['speedup_fastest']:.1f}x on fastest repeats "
-            f"(target {r['target']:.0f}x on medians, {status})"
-        )
-    return {"machine": machine, "cases": cases, "ratios": ratios}
+    return {"D": 2, "S": 6, "O": 3, "A": 2, "H": h, "gamma": float(model.gamma)}, model
 
 
 def _steps_scored(model, prior, obs, horizon: int):
@@ -362,11 +395,10 @@ def _have_pymdp(log) -> bool:
     return True
 
 
-def _categorical_cases(model, batches, repeats, rng, quick, add, log) -> None:
+def _categorical_cases(model, batches, repeats, rng, add, have_pymdp: bool) -> None:
     import jax
     import jax.numpy as jnp
 
-    have_pymdp = _have_pymdp(log)
     for depth in (1, 3):
         name = f"categorical_step_depth{depth}"
         for batch in batches:
@@ -380,9 +412,8 @@ def _categorical_cases(model, batches, repeats, rng, quick, add, log) -> None:
             keys = jax.random.split(jax.random.key(0), batch)
             c, us = time_jax(step, (keys, cat, state, o), repeats)
             add("aifjax", name, batch, us, c, how)
-            if not quick:
-                c, us = time_jax(full, (keys, cat, state, o), repeats)
-                add("aifjax", name + "_full_trace", batch, us, c, how)
+            c, us = time_jax(full, (keys, cat, state, o), repeats)
+            add("aifjax", name + "_full_trace", batch, us, c, how)
             if have_pymdp:
                 pagent, pstep = pymdp_categorical(model, depth, batch)
                 pobs = [o[:, f : f + 1] for f in range(2)]

@@ -1,5 +1,6 @@
-"""benchmarks.efe_latency: the quick run writes the documented JSON (the learning step
-included), pinned for the run only (not timing assertions)."""
+"""benchmarks.efe_latency: the quick run (the pymdp-example steps at batch 1) writes the
+documented JSON, pinned for the run only; the ratios follow from the cases (not timing
+assertions)."""
 
 import json
 import os
@@ -7,6 +8,7 @@ import os
 import pytest
 
 from benchmarks import efe_latency as bench
+from perf import efe
 
 
 def test_quick_run__writes_the_documented_json(tmp_path):
@@ -18,35 +20,33 @@ def test_quick_run__writes_the_documented_json(tmp_path):
     assert set(result) >= {"machine", "cases", "ratios"}
     assert result["machine"]["cpu_count"] >= 1 and result["machine"]["x64"] is True
     assert result["machine"]["cpu_affinity"] == [min(started)]  # --cpus one, the default
-    assert {c["impl"] for c in result["cases"]} == {"aifjax", "numpy", "pymdp", "floor"}
+    names = {(c["impl"], c["name"], c["batch"]) for c in result["cases"]}
+    assert names == {
+        (impl, f"{example}_step", 1)
+        for impl in ("aifjax", "pymdp")
+        for example in ("tmaze", "grid_world")
+    }
     for c in result["cases"]:
-        assert isinstance(c["name"], str) and isinstance(c["batch"], int)
-        assert c["us_per_call"] > 0
+        assert c["us_per_call"] > 0 and 0 < c["us_per_call_min"] <= c["us_per_call"]
         assert c["us_per_decision"] == pytest.approx(c["us_per_call"] / c["batch"])
-        assert 0 < c["us_per_call_min"] <= c["us_per_call"]
-    names = {(c["impl"], c["name"]) for c in result["cases"]}
-    # the shipped controllers; cases timing one computation in two implementations share a name
-    for case in ("aif_reference", "aif_reference_every_step", "aif"):
-        assert ("aifjax", case) in names
-    assert ("numpy", "aif_reference") in names
-    for depth in (1, 3):
-        assert ("aifjax", f"categorical_step_depth{depth}") in names
-        assert ("pymdp", f"categorical_step_depth{depth}") in names
-    # quick mode runs batches 1 and 2: the batch-1 ratios are computed
-    ratios = {(r["name"], r["baseline"], r["batch"]): r for r in result["ratios"]}
-    assert ("categorical_step_depth3", "pymdp", 1) in ratios
-    # the full agent step with learning of A and B, against pymdp's
-    assert {("aifjax", "learning_step"), ("pymdp", "learning_step")} <= names
-    assert ("learning_step", "pymdp", 1) in ratios
-    r = ratios[("aif_reference", "numpy", 1)]
-    by = {(c["impl"], c["name"], c["batch"]): c for c in result["cases"]}
-    want = (
-        by[("numpy", "aif_reference", 1)]["us_per_decision"]
-        / by[("aifjax", "aif_reference", 1)]["us_per_decision"]
-    )
-    assert r["speedup"] == pytest.approx(want)
-    assert r["met"] == (r["speedup"] >= r["target"])
-    assert r["speedup_fastest"] > 0
+        assert c["compile_s"] > 0
+        assert c["peak_bytes"] > 0  # XLA's memory analysis of the compiled step
+        assert c["kernels"]["fusions"] >= c["kernels"]["library_fusions"] >= 0
+    ratios = {(r["name"], r["batch"]): r for r in result["ratios"]}
+    assert set(ratios) == {("tmaze_step", 1), ("grid_world_step", 1)}
+    by = {(c["impl"], c["name"]): c for c in result["cases"]}
+    for (name, _), r in ratios.items():
+        want = by[("pymdp", name)]["us_per_decision"] / by[("aifjax", name)]["us_per_decision"]
+        assert r["speedup"] == pytest.approx(want)
+        assert r["target"] == 1.0 and r["met"] == (r["speedup"] >= 1.0)
+
+
+def test_compute_ratios__a_case_without_target_is_for_information():
+    def case(impl, us):
+        return {"impl": impl, "name": "tmaze_step", "batch": 64, "us_per_decision": us}
+
+    (r,) = efe.compute_ratios([case("aifjax", 2.0), case("pymdp", 5.0)])
+    assert r["speedup"] == pytest.approx(2.5) and r["target"] is None and r["met"] is None
 
 
 def test_cpus__bad_spec_exits_and_keeps_the_affinity():
