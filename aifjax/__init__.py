@@ -150,6 +150,7 @@ __all__ = [
 # C, D and E learning, exact HMM inference in parallel time, the agent-environment loop
 from aifjax import envs, hmm, loop
 from aifjax.hmm import HMMFilter, HMMPosterior, hmm_filter, hmm_smooth
+from aifjax.inductive import all_policies_inductive_value, inductive_value, reachability
 from aifjax.learning import (
     PriorCounts,
     learn_habits,
@@ -157,6 +158,8 @@ from aifjax.learning import (
     learn_preferences,
     log_dirichlet_mean,
 )
+from aifjax.mcts import MCTSConfig, MCTSResult, mcts_search
+from aifjax.sophisticated import SIConfig, SIResult, sophisticated_search
 
 __all__ += [
     "HMMFilter",
@@ -171,4 +174,16 @@ __all__ += [
     "learn_preferences",
     "log_dirichlet_mean",
     "loop",
+]
+
+__all__ += [
+    "MCTSConfig",
+    "MCTSResult",
+    "SIConfig",
+    "SIResult",
+    "all_policies_inductive_value",
+    "inductive_value",
+    "mcts_search",
+    "reachability",
+    "sophisticated_search",
 ]
