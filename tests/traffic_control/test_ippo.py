@@ -146,3 +146,31 @@ def test_config_errors_name_the_field(tmp_path):
         ippo.IPPOConfig(minibatch_size=2048)
     with pytest.raises(ConfigError, match="gamma"):
         ippo.IPPOConfig(gamma=1.5)
+
+
+@pytest.mark.parametrize("name", ["cologne1", "cologne8"])
+def test_shipped_checkpoint__loads_through_the_registry_and_decides(name):
+    from closedloop.training import map_scenario
+    from sumo_bridge import signal_plans
+    from traffic_control import registry
+    from traffic_control.network import plan_arrays
+
+    plans = plan_arrays(signal_plans(map_scenario(name, 0)))
+    path = registry.network_checkpoint_path("ippo", name)
+    controller, params = registry.make("ippo", plans=plans, checkpoint=path)
+    assert controller.name == "ippo" and controller.detection_m == 200.0
+    lights, lanes = plans.lane_mask.shape
+    rng = np.random.default_rng(0)
+    obs = LaneObs(
+        phase=np.zeros(lights, np.int32), count=rng.integers(0, 5, (lights, lanes)),
+        queue=rng.integers(0, 5, (lights, lanes)), approach=rng.integers(0, 5, (lights, lanes)),
+        wait=rng.uniform(0, 100, (lights, lanes)), speed=rng.uniform(0, 30, (lights, lanes)),
+        bus=np.zeros((lights, lanes), np.int32),
+        out_queue=np.zeros((lights, plans.out_mask.shape[1]), np.int32),
+    )  # fmt: skip
+    state = jax.vmap(controller.init)(params)
+    keys = jax.random.split(jax.random.key(0), lights)
+    _, action, trace = jax.jit(jax.vmap(controller.step))(keys, params, state, obs)
+    action = np.asarray(action)
+    assert action.shape == (lights,) and plans.valid[np.arange(lights), action].all()
+    assert np.isneginf(np.asarray(trace.logp)[~plans.valid]).all()
