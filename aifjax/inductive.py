@@ -86,8 +86,7 @@ def policy_inductive_value(
     epsilon: float = 1e-3,
 ) -> Array:
     """Inductive value () of one policy (K, C) summed over its steps, anchored at qs."""
-    q = tuple(qs)
-    total = jnp.zeros((), q[0].dtype)
+    q, total = tuple(jnp.asarray(x) for x in qs), 0.0
     for a in policy:
         q = mdp.predict(st, model, q, a)
         total = total + inductive_value(qs, q, reach, epsilon)
