@@ -17,8 +17,9 @@ Shapes: L lights, N observed lanes, P actions (greens), padded to the map's larg
   epochs of minibatches of 256 over the shuffled rollout; clipped ratio (0.1); advantages
   standardised over the rollout; value loss mean squared error (coefficient 1); entropy bonus
   0.001; gradients clipped to global norm 0.5; Adam 2.5e-4 (eps 1e-5).
-- Acting: sampled from the policy while training (RESCO scores its training episodes); the
-  registry's "ippo" controller takes the policy's most likely valid green (greedy evaluation).
+- Acting: sampled from the policy, in training and in the registry's "ippo" controller (with the
+  driver's keys, so a seed replays): RESCO scores IPPO by its training episodes, which sample.
+  `make_ippo(greedy=True)` takes the most likely valid green instead.
 """
 
 from __future__ import annotations
@@ -367,17 +368,21 @@ class IPPOTrace(NamedTuple):
     value: Array  # () the critic's value
 
 
-def make_ippo(cfg: IPPOConfig | None = None) -> Controller:
-    """The "ippo" network controller: each light's most likely valid green under its policy."""
+def make_ippo(cfg: IPPOConfig | None = None, greedy: bool = False) -> Controller:
+    """The "ippo" network controller: each light's green drawn from its policy with the
+    driver's key (as RESCO scores IPPO: its episodes act by sampling), or with `greedy` the most
+    likely valid green (an under-trained, near-uniform policy's argmax barely switches)."""
     cfg = load_config()[0] if cfg is None else cfg
 
     def step(key: Array, params: IPPOParams, state: IPPOState, obs: LaneObs):
-        del key
         plan = params.plan
         layout = Layout(lights=1, lanes=plan.lane_mask.shape[-1], actions=plan.valid.shape[-1])
         logp, value = policy_value(cfg, layout, params.net, drq_norm(obs, plan.lane_mask),
                                    plan.valid)  # fmt: skip
-        action = first_best(logp, jnp.asarray(plan.valid, bool))
+        if greedy:
+            action = first_best(logp, jnp.asarray(plan.valid, bool))
+        else:
+            action = jax.random.categorical(key, logp).astype(jnp.int32)
         return state, action, IPPOTrace(logp=logp, value=value)
 
     return Controller(name="ippo", light_policy="every_tick", init=lambda _: IPPOState(),

@@ -117,7 +117,8 @@ def test_checkpoint_round_trip_through_the_controller(tmp_path):
     path = tmp_path / "policy.ckpt"
     path.write_bytes(dqn.checkpoint_to_bytes(SMALL, params, {"layout": layout_meta(LAYOUT)}))
     loaded = ippo.ippo_params(plans, path, SMALL)
-    controller = ippo.make_ippo(SMALL)
+    controller = ippo.make_ippo(SMALL, greedy=True)
+    sampling = ippo.make_ippo(SMALL)
     obs = LaneObs(phase=np.int32(1), count=np.array([3, 1, 0]), queue=np.array([2, 1, 0]),
                   approach=np.array([1, 0, 0]), wait=np.array([40.0, 5.0, 0.0]),
                   speed=np.zeros(3), bus=np.zeros(3, np.int32),
@@ -128,6 +129,9 @@ def test_checkpoint_round_trip_through_the_controller(tmp_path):
         p = jax.tree.map(lambda x, light=light: x[light], loaded)
         _, action, trace = controller.step(jax.random.key(0), p, controller.init(p), obs)
         assert int(action) == int(want[light]) and np.isfinite(float(trace.value))
+        _, drawn, trace = sampling.step(jax.random.key(light), p, sampling.init(p), obs)
+        assert int(drawn) == int(jax.random.categorical(jax.random.key(light), trace.logp))
+        assert bool(plans.valid[light, int(drawn)])
     other = _plans(valid=((1, 1), (1, 1)))
     with pytest.raises(ValueError, match="layout"):
         ippo.ippo_params(other, path, SMALL)
