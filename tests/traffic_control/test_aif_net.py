@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from aifjax.epistemic import mi_tables
 from sumo_bridge.signals import LightPlan
 from traffic_control.aif_net import (
     AifNetState,
@@ -204,7 +205,8 @@ def test_score_fn__condition_basis_equals_gathering_every_actions_kernels():
     settings = load_settings()
     _, params = _params(settings, rng)
     p0 = jax.tree.map(lambda x: jnp.asarray(x)[0], params)
-    sp = (p0.model, p0.transitions, p0.yellow, p0.choice, p0.state_load)
+    tables = mi_tables(p0.model.obs, settings.model.mi_estimator)
+    sp = (p0.model, p0.transitions, p0.yellow, p0.choice, p0.state_load, tables)
     belief = jnp.asarray(rng.dirichlet(np.ones(6), size=3))
     for current in (0.0, 2.0, -1.0):
         aux = (jnp.asarray(current), jnp.asarray([3.0, 0.0, 5.0]))
