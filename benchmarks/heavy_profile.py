@@ -1,10 +1,11 @@
 """Fit the heavy vehicles' departure profiles to the published route file (SPEC 2).
 
     python -m benchmarks.heavy_profile [--scenario PATH] [--routes PATH] [--bin-s S]
-        [--replicates R] [--write]
+        [--replicates R] [--pool all|route|stream] [--write]
 
 Per irregular stream (buses and trucks on each straight route) the profile is its departures per
-bin of the published file, and one gap shape for all streams (sumo_bridge.heavy). Prints, per
+bin of the published file, and a gap shape per route (--pool: one for all streams, per route or
+per stream; sumo_bridge.heavy). Prints, per
 stream, the two-sample KS p-value of the generated against the published departures BEFORE (the
 stream departing in proportion to m(t), no profile) and AFTER (the fitted profile), and with
 --write replaces the scenario TOML's marked block of profiles with the fit.
@@ -17,8 +18,14 @@ import sys
 import time
 from collections.abc import Sequence
 
+import msgspec
+import numpy as np
+
 from sumo_bridge import heavy
 from sumo_bridge.scenario import SCENARIO_DIR, ScenarioError, load_scenario
+
+WINDOWS = (10.0, 60.0, 120.0, 240.0)  # s, the cross-stream bunching statistic's windows
+DAYS = 20
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -27,6 +34,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--routes", help="route file to fit (default: the `reference` scenario's)")
     ap.add_argument("--bin-s", type=float, default=360.0, help="profile bin width (s)")
     ap.add_argument("--replicates", type=int, default=200, help="replicates per shape evaluation")
+    ap.add_argument("--pool", default="route", choices=heavy.SHAPE_POOLS,
+                    help="streams sharing a gap shape")  # fmt: skip
     ap.add_argument("--write", action="store_true", help="write the fit into --scenario")
     args = ap.parse_args(argv)
     scenario = heavy.load_without_profiles(args.scenario)  # its streams follow m(t)
@@ -36,7 +45,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     t0 = time.perf_counter()
     try:
-        fit = heavy.fit_profiles(scenario, routes, args.bin_s, args.replicates)
+        fit = heavy.fit_profiles(scenario, routes, args.bin_s, args.replicates, args.pool)
     except ValueError as err:
         print(f"heavy_profile: error: {err}", file=sys.stderr)
         return 2
@@ -49,7 +58,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"heavy_profile: note: {err}", file=sys.stderr)
         current = dict.fromkeys(before, float("nan"))
     print(f"fitted to {routes}")
-    print(f"bins of {args.bin_s:g} s; gap shape k-hat = {fit.shape:g} "
+    shapes = ", ".join(f"{g} {k:g}" for g, k in fit.shapes.items())
+    print(f"bins of {args.bin_s:g} s; gap shape k-hat per {args.pool}: {shapes} "
           f"({args.replicates} replicates per evaluation, {fit_s:.1f} s)")  # fmt: skip
     print(f"demand seed {scenario.demand.seed}; two-sample KS p, generated vs published:")
     print(f"{'stream':<16} {'n':>4} {'before (m(t))':>14} {'after (fit)':>12} {'as in TOML':>11}")
@@ -59,6 +69,24 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"{current[k]:>11.3g}")  # fmt: skip
     for p in fit.profiles.values():
         print(f"  {p.name}: weights {[int(w) for w in p.weights]}")
+    fitted = heavy.with_profiles(scenario, fit.profiles)
+    independent = fitted.replace(demand=msgspec.structs.replace(fitted.demand, modulation=None))
+    published = heavy.file_departures(routes, scenario)
+    print(
+        f"cross-stream pairs within +-w s per departure: published, and the mean over {DAYS} "
+        f"days (demand seeds 1-{DAYS}) of the fit with and without the shared modulation"
+    )
+    for w in WINDOWS:
+        pub = heavy.cross_pairs(published, w)
+        gen = [
+            np.mean([heavy.cross_pairs(heavy.generated_departures(heavy.day(s, d)), w)
+                     for d in range(1, DAYS + 1)])
+            for s in (fitted, independent)
+        ]  # fmt: skip
+        print(
+            f"  w {w:>4g} s: published {pub:.3f}, modulated {gen[0]:.3f} "
+            f"({pub / gen[0] - 1:+.1%}), independent {gen[1]:.3f} ({pub / gen[1] - 1:+.1%})"
+        )
     if args.write:
         heavy.write_profiles(args.scenario, fit)
         written = load_scenario(args.scenario)  # the file still loads, and uses the fit

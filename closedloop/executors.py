@@ -33,7 +33,10 @@ def iter_job(cfg: SweepConfig, cell: Cell, job: Job, pool: SumoPool) -> Iterator
         pool, cell.controller, cell.params, job.seeds, sensor_for(pool.scenario), min_ready=ready
     )
     for out in runs:
-        yield run_records(job.scenario, job.controller, cell.hash, cell.network, [out], job.map)
+        yield run_records(
+            job.scenario, job.controller, cell.hash, cell.network, [out], job.map,
+            pool.scenario.demand,
+        )  # fmt: skip
 
 
 def run_job(cfg: SweepConfig, job: Job) -> list[Record]:

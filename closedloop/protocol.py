@@ -7,7 +7,7 @@ is a `sumo_bridge.config.ConfigError` "source: field: what" (`SweepConfigError` 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import msgspec
 
@@ -51,6 +51,9 @@ class SweepConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     # Decide as soon as this many of the `workers` rows have a fresh tick, while the others step
     # on (SumoPool.tick); 0 = lockstep. Results are the same either way, only the speed differs.
     min_ready: Annotated[int, msgspec.Meta(ge=0)] = 0
+    # The generated junction's demand: one fixed day for every seed ("fixed", the paper's), a
+    # fresh day per run seed ("per_seed"; sumo_bridge.generate.day_seed), or None: the scenario's.
+    days: Literal["fixed", "per_seed"] | None = None
 
     def runs_on(self, controller: str, map_name: str) -> bool:
         """Whether ``controller`` runs on ``map_name`` (always on the junction and user maps)."""

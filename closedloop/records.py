@@ -22,6 +22,8 @@ import pyarrow.parquet as pq
 
 from closedloop.driver import RunOutput
 from closedloop.files import atomic_write
+from sumo_bridge.generate import day_seed
+from sumo_bridge.scenario import Demand
 
 Record = tuple[str, dict[str, Any], dict[str, np.ndarray] | None]  # (key, row, ticks)
 
@@ -92,8 +94,10 @@ def run_records(
     network: str,
     outputs: Iterable[RunOutput],
     map_name: str = "",
+    demand: Demand | None = None,
 ) -> list[Record]:
-    """Each finished run's key, its row of runs.parquet and its tick columns (None if failed)."""
+    """Each finished run's key, its row of runs.parquet and its tick columns (None if failed);
+    ``demand``: the generated junction's, whose day each row names (its demand seed)."""
     records = []
     for out in outputs:
         s = out.summary
@@ -105,6 +109,7 @@ def run_records(
             "config_hash": h,
             "network": network,
             "sumo_version": s.sumo_version,
+            "demand_seed": day_seed(demand, out.seed),
             "status": "failed" if s.failed else "ok",
             "error": s.error if s.failed else "",
         }

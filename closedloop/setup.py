@@ -24,6 +24,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import msgspec
+
 from closedloop.files import config_hash
 from closedloop.protocol import SweepConfig, resolve_path
 from closedloop.records import run_key
@@ -117,7 +119,12 @@ def map_scenario(cfg: SweepConfig, map_name: str) -> Scenario:
         path = MAP_DIR / f"{map_name}.toml"
         return load_scenario(path if path.is_file() else map_name)
     if cfg.net_file is None:
-        return load_scenario(cfg.network)
+        scenario = load_scenario(cfg.network)
+        if cfg.days is None:
+            return scenario
+        if scenario.demand is None:
+            raise ConfigError(f"days = {cfg.days!r}: scenario {cfg.network!r} has no [demand]")
+        return scenario.replace(demand=msgspec.structs.replace(scenario.demand, days=cfg.days))
     table = read_toml(USER_SCENARIO, "scenario")
     table["name"] = "user"
     table["network"] = {

@@ -26,13 +26,16 @@ from importlib import metadata
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
+import msgspec
 import numpy as np
 import sumo
+from scipy import signal
 
 from sumo_bridge.resources import cache_dir
 from sumo_bridge.scenario import Demand, GeneratedNetwork, Profile, Scenario, Stream
 
 GENERATOR_VERSION = "1"
+MODULATION_KEY = 1_000_003  # the shared modulation's generator: [demand seed, this]
 CACHE_DIR = cache_dir("scenarios")
 
 
@@ -92,10 +95,38 @@ def stream_departures(demand: Demand, stream: Stream, index: int) -> np.ndarray:
     rng = np.random.default_rng([demand.seed, index])
     if stream.profile is not None:
         gaps = rng.gamma(stream.profile.shape, size=stream.count + 1)
-        return profile_inverse(stream.profile, np.cumsum(gaps)[:-1] / gaps.sum())
+        u = np.cumsum(gaps)[:-1] / gaps.sum()
+        if demand.modulation is None or demand.modulation.sigma == 0:
+            return profile_inverse(stream.profile, u)
+        grid, factor = modulation(demand)
+        return modulated_inverse(stream.profile, grid, factor, u)
     grid, cum = _cumulative(demand)
     u = np.sort(rng.uniform(size=stream.count)) * cum[-1]
     return np.interp(u, cum, grid)
+
+
+def modulation(demand: Demand, step_s: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """The day's shared factor exp(sigma Z - sigma^2 / 2) on a grid of ``step_s`` over [0, end]:
+    Z an Ornstein-Uhlenbeck process (unit variance, correlation exp(-|dt| / tau_s)) drawn from the
+    demand seed, the same for every stream of the day (so their heavy vehicles bunch together)."""
+    mod = demand.modulation
+    assert mod is not None
+    grid = np.arange(0.0, demand.end + step_s / 2, step_s)
+    rng = np.random.default_rng([demand.seed, MODULATION_KEY])
+    a = np.exp(-step_s / mod.tau_s)
+    e = rng.standard_normal(grid.size)
+    e[1:] *= np.sqrt(1 - a * a)
+    z = signal.lfilter([1.0], [1.0, -a], e)  # AR(1), z_i = a z_(i-1) + e_i: the OU process
+    return grid, np.exp(mod.sigma * z - mod.sigma**2 / 2)
+
+
+def modulated_inverse(
+    profile: Profile, grid: np.ndarray, factor: np.ndarray, u: np.ndarray
+) -> np.ndarray:
+    """The inverse of the cumulative of (profile intensity x factor) on ``grid``, normalised."""
+    weight = np.diff(profile_cdf(profile, grid)) * 0.5 * (factor[1:] + factor[:-1])
+    cum = np.concatenate([[0.0], np.cumsum(weight)])
+    return np.interp(u * cum[-1], cum, grid)
 
 
 def profile_cdf(profile: Profile, t: np.ndarray | float) -> np.ndarray:
@@ -245,6 +276,33 @@ def check_network(scenario: Scenario, net_file: str) -> int:
             f"{phases[sig.tls_id]}-phase program of {sig.tls_id!r}"
         )
     return phases[sig.tls_id]
+
+
+def day_seed(demand: Demand | None, run_seed: int) -> int | None:
+    """A run's demand seed: the scenario's for one fixed day (days = "fixed", the published
+    protocol), the scenario's plus the run's seed for a fresh day per run (days = "per_seed"; run
+    seed 0 gets the fixed day); None without a [demand]."""
+    if demand is None:
+        return None
+    return demand.seed + int(run_seed) if demand.days == "per_seed" else demand.seed
+
+
+def day_files(scenario: Scenario, files: SumoFiles, run_seed: int) -> SumoFiles:
+    """The SUMO files of one run: ``files`` (build_scenario's), with a fresh day's route file
+    (made once, beside the network) when the scenario draws a day per run seed."""
+    demand = scenario.demand
+    generated = isinstance(scenario.network, GeneratedNetwork)
+    if demand is None or demand.days == "fixed" or not generated:
+        return files
+    seed = day_seed(demand, run_seed)
+    path = Path(files.net_file).with_name(f"{scenario.name}.day{seed}.rou.xml")
+    if not path.is_file():
+        day = scenario.replace(demand=msgspec.structs.replace(demand, seed=seed))
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}-", dir=path.parent)
+        with os.fdopen(fd, "w") as f:
+            f.write(route_xml(day))
+        os.replace(tmp, path)  # atomic: a concurrent writer's identical file may win
+    return SumoFiles(files.net_file, (str(path),))
 
 
 def build_scenario(scenario: Scenario, cache_dir: Path | str | None = None) -> SumoFiles:

@@ -28,7 +28,7 @@ from scipy import optimize, stats
 
 from sumo_bridge.config import read_toml
 from sumo_bridge.generate import profile_cdf, stream_departures
-from sumo_bridge.scenario import Demand, Profile, Scenario, Stream, parse_scenario
+from sumo_bridge.scenario import Demand, Modulation, Profile, Scenario, Stream, parse_scenario
 
 BEGIN_MARK = (
     "# --- heavy-vehicle profiles: fitted by `python -m benchmarks.heavy_profile --write` ---"
@@ -77,10 +77,14 @@ def log_spacing_stat(samples: list[np.ndarray], edges: tuple[float, ...]) -> flo
     return float(np.mean(values))
 
 
-def _replicate(profiles: list[Profile], counts: list[int], shape: float, key: int, decimals: int):
+def _replicate(
+    profiles: list[Profile], counts: list[int], shape: float, key: int, decimals: int,
+    modulation: Modulation | None,
+):  # fmt: skip
     out = []
+    end = profiles[0].edges[-1]
     for j, (p, n) in enumerate(zip(profiles, counts, strict=True)):
-        demand = Demand(0.0, ((0.0, 1.0),), decimals, key, (), ())
+        demand = Demand(end, ((0.0, 1.0),), decimals, key, (), (), modulation)
         s = Stream("", "", n, 0, profile=msgspec.structs.replace(p, shape=shape))
         out.append(np.round(stream_departures(demand, s, j), decimals))
     return out
@@ -92,8 +96,10 @@ def fit_shape(
     replicates: int = 200,
     seed: int = 0,
     decimals: int = 2,
+    modulation: Modulation | None = None,
 ) -> float:
-    """k-hat: the gap shape whose replicates' mean log-spacing statistic equals the samples'."""
+    """k-hat: the gap shape whose replicates' mean log-spacing statistic equals the samples'
+    (replicates drawn with the demand's shared ``modulation``, if any)."""
     target = log_spacing_stat(samples, edges)
     profiles = [histogram_profile("", t, edges) for t in samples]
     counts = [len(t) for t in samples]
@@ -101,7 +107,8 @@ def fit_shape(
     def gap(shape: float) -> float:
         reps = [
             log_spacing_stat(
-                _replicate(profiles, counts, shape, seed * 100_003 + r, decimals), edges
+                _replicate(profiles, counts, shape, seed * 100_003 + r, decimals, modulation),
+                edges,
             )
             for r in range(replicates)
         ]
@@ -113,18 +120,36 @@ def fit_shape(
     return float(optimize.brentq(gap, lo, hi, xtol=1e-3))
 
 
+# How the gap shape is pooled: one for all streams, one per route (its buses and trucks), or one
+# per stream.
+SHAPE_POOLS = ("all", "route", "stream")
+
+
+def shape_group(stream: Stream, pool: str) -> str:
+    """The group of streams that share a gap shape under ``pool`` (SHAPE_POOLS)."""
+    if pool not in SHAPE_POOLS:
+        raise ValueError(f"shape pool {pool!r}: expected one of {SHAPE_POOLS}")
+    return {"all": "all", "route": stream.route, "stream": profile_name(stream)}[pool]
+
+
 @dataclasses.dataclass(frozen=True)
 class Fit:
     profiles: dict[int, Profile]  # stream index -> fitted profile
-    shape: float
+    shapes: dict[str, float]  # shape group (shape_group) -> its fitted shape
     bin_s: float
+    pool: str = "route"
 
 
 def fit_profiles(
-    scenario: Scenario, route_file: str | Path, bin_s: float = 360.0, replicates: int = 200
+    scenario: Scenario,
+    route_file: str | Path,
+    bin_s: float = 360.0,
+    replicates: int = 200,
+    pool: str = "route",
 ) -> Fit:
-    """Per irregular stream of the scenario, its histogram profile in `route_file`, and the shared
-    gap shape. The route file must hold each stream with the stream's count."""
+    """Per irregular stream of the scenario, its histogram profile in `route_file`, and a gap
+    shape per group of streams (``pool``, SHAPE_POOLS). The route file must hold each stream with
+    the stream's count."""
     demand = scenario.demand
     if demand is None:
         raise ValueError(f"scenario {scenario.name!r} has no [demand]")
@@ -140,12 +165,21 @@ def fit_profiles(
                 f"demand.streams[{i}] has count {s.count}"
             )
         samples[i] = t
-    shape = fit_shape(list(samples.values()), edges, replicates, decimals=demand.depart_decimals)
+    groups: dict[str, list[int]] = {}
+    for i in samples:
+        groups.setdefault(shape_group(demand.streams[i], pool), []).append(i)
+    shapes = {
+        g: round(fit_shape([samples[i] for i in idx], edges, replicates,
+                           decimals=demand.depart_decimals, modulation=demand.modulation), 3)
+        for g, idx in groups.items()
+    }  # fmt: skip
     profiles = {
-        i: histogram_profile(profile_name(demand.streams[i]), t, edges, round(shape, 3))
+        i: histogram_profile(
+            profile_name(demand.streams[i]), t, edges, shapes[shape_group(demand.streams[i], pool)]
+        )
         for i, t in samples.items()
     }
-    return Fit(profiles, round(shape, 3), bin_s)
+    return Fit(profiles, shapes, bin_s, pool)
 
 
 def load_without_profiles(toml_path: str | Path) -> Scenario:
@@ -184,6 +218,17 @@ def generated_departures(scenario: Scenario) -> dict[tuple[str, str], np.ndarray
     }
 
 
+def file_departures(
+    route_file: str | Path, scenario: Scenario
+) -> dict[tuple[str, str], np.ndarray]:
+    """A route file's departures of the scenario's irregular streams, keyed as
+    generated_departures."""
+    assert scenario.demand is not None
+    published = route_departures(route_file)
+    return {(s.route, s.vtype): published[(s.route, s.vtype)]
+            for _, s in irregular_streams(scenario.demand)}  # fmt: skip
+
+
 def ks_pvalues(scenario: Scenario, route_file: str | Path) -> dict[tuple[str, str], float]:
     """Two-sample KS p-value per irregular stream: generated against the route file's."""
     published = route_departures(route_file)
@@ -193,12 +238,34 @@ def ks_pvalues(scenario: Scenario, route_file: str | Path) -> dict[tuple[str, st
     }
 
 
+def cross_pairs(departures: dict[tuple[str, str], np.ndarray], window_s: float) -> float:
+    """Mean over departures of the other streams' departures within +-window_s: how much streams
+    bunch together (independent streams: about 2 window_s times the others' mean rate)."""
+    streams = [np.sort(t) for t in departures.values()]
+    hits = sum(
+        int((np.searchsorted(b, a + window_s) - np.searchsorted(b, a - window_s)).sum())
+        for i, a in enumerate(streams)
+        for j, b in enumerate(streams)
+        if i != j
+    )
+    return hits / sum(len(a) for a in streams)
+
+
+def day(scenario: Scenario, demand_seed: int) -> Scenario:
+    """The scenario with another demand seed (another day of irregular departures)."""
+    assert scenario.demand is not None
+    return msgspec.structs.replace(
+        scenario, demand=msgspec.structs.replace(scenario.demand, seed=demand_seed)
+    )
+
+
 def profiles_toml(fit: Fit) -> str:
     """The [demand.profiles.*] tables of a fit, between the marker lines."""
     lines = [
         BEGIN_MARK,
         f"# Per stream: departures per {fit.bin_s:g}-s bin of the published route file; gaps",
-        f"# Gamma(shape) in the profile's time (shape {fit.shape:g}: fitted, pooled over streams).",
+        f"# Gamma(shape) in the profile's time, the shape fitted per {fit.pool}:",
+        "# " + ", ".join(f"{g} {k:g}" for g, k in fit.shapes.items()) + ".",
     ]
     for p in fit.profiles.values():
         lines += [

@@ -46,7 +46,13 @@ from typing import Any
 
 import numpy as np
 
-from sumo_bridge.generate import SumoFiles, build_scenario, check_network, sumo_version
+from sumo_bridge.generate import (
+    SumoFiles,
+    build_scenario,
+    check_network,
+    day_files,
+    sumo_version,
+)
 from sumo_bridge.layouts import Layout
 from sumo_bridge.netscenario import signal_plans
 from sumo_bridge.runs import Run
@@ -234,7 +240,7 @@ class SumoPool:
     # -- runs --------------------------------------------------------------------------------
 
     def run_config(self, seed: int, **overrides: Any) -> RunConfig:
-        sc, files = self.scenario, self.files
+        sc, files = self.scenario, day_files(self.scenario, self.files, seed)
         network = self.plans is not None
         cfg = RunConfig(
             scenario=sc.label,

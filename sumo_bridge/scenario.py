@@ -140,6 +140,15 @@ class Stream(_Struct, frozen=True):
     profile: str | Profile | None = None  # the file names a [demand.profiles] key
 
 
+class Modulation(_Struct, frozen=True):
+    """One intensity factor shared by every irregular stream of a day, exp(sigma Z - sigma^2 / 2):
+    Z(t) a stationary Gaussian (Ornstein-Uhlenbeck) process of correlation time tau_s, drawn from
+    the demand seed (sumo_bridge.generate). In the file: `[demand.modulation]`."""
+
+    sigma: Annotated[float, msgspec.Meta(ge=0)]
+    tau_s: PositiveFloat
+
+
 class Demand(_Struct, frozen=True):
     end: float
     # (t, m): m(t) log-linear between knots
@@ -148,6 +157,10 @@ class Demand(_Struct, frozen=True):
     seed: int = 0
     routes: tuple[Route, ...] = ()
     streams: tuple[Stream, ...] = ()
+    modulation: Modulation | None = None
+    # "fixed": one day (demand seed `seed`) for every run; "per_seed": a fresh day per run
+    # (sumo_bridge.generate.day_seed)
+    days: Literal["fixed", "per_seed"] = "fixed"
 
 
 class SimulationOptions(_Struct, frozen=True):

@@ -4,7 +4,8 @@ Heavy vehicles follow per-stream profiles fitted to the published file (`python 
 benchmarks.heavy_profile`, sumo_bridge.heavy): the test is a two-sample Kolmogorov-Smirnov test
 (scipy.stats.ks_2samp) of the generated against the published departure times per stream (route
 and vehicle type) at alpha = 0.05; the generator is seeded, so the outcome is fixed (measured p:
-0.77 to 0.999; departing in proportion to m(t) instead, bus e_to_w gives p = 0.0075).
+0.345 to 0.834 with the per-route gap shapes and the shared modulation; departing in proportion to
+m(t) instead, bus e_to_w gives p = 0.0075). Other days: tests/sumo_bridge/test_generate_days.py.
 """
 
 import collections

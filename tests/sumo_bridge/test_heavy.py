@@ -50,7 +50,7 @@ def test_log_spacing_stat__rises_with_regularity():
 def test_fit_profiles__published_counts_and_shape(reference_dir):
     routes = reference_dir / "sumo" / "intersection2.rou.xml"
     scenario = heavy.load_without_profiles(SCENARIO_DIR / "paper.toml")
-    fit = heavy.fit_profiles(scenario, routes, 360.0, replicates=40)
+    fit = heavy.fit_profiles(scenario, routes, 360.0, replicates=20)  # a shape per route
     published = heavy.route_departures(routes)
     assert len(fit.profiles) == 8
     for i, p in fit.profiles.items():
@@ -58,7 +58,12 @@ def test_fit_profiles__published_counts_and_shape(reference_dir):
         t = published[(s.route, s.vtype)]
         assert p.weights == tuple(float(c) for c in np.histogram(t, np.asarray(EDGES))[0])
         assert p.name == f"{s.vtype}_{s.route}"
-    assert fit.shape == pytest.approx(1.56, abs=0.15)  # more regular than Poisson (1)
+        assert p.shape == fit.shapes[s.route]
+    # the published n_to_s heavy vehicles are far more regular than w_to_e's (about Poisson)
+    assert set(fit.shapes) == {"e_to_w", "w_to_e", "n_to_s", "s_to_n"}
+    assert fit.shapes["n_to_s"] > 2.5 and fit.shapes["w_to_e"] < 1.4
+    with pytest.raises(ValueError, match="shape pool 'lane'"):
+        heavy.fit_profiles(scenario, routes, 360.0, replicates=2, pool="lane")
     bad = msgspec.structs.replace(
         scenario,
         demand=msgspec.structs.replace(
@@ -82,7 +87,7 @@ def test_write_profiles__replaces_block_only(tmp_path, reference_dir):
         i: Profile(heavy.profile_name(s), (0.0, 1800.0, 3600.0), (1.0, 2.0), 2.5)
         for i, s in heavy.irregular_streams(scenario.demand)
     }
-    heavy.write_profiles(path, heavy.Fit(profiles, 2.5, 1800.0))
+    heavy.write_profiles(path, heavy.Fit(profiles, {"all": 2.5}, 1800.0, "all"))
     after = path.read_text()
     head = before[: before.index(heavy.BEGIN_MARK)]
     tail = before[before.index(heavy.END_MARK) :].split("\n", 1)[1]
@@ -91,7 +96,7 @@ def test_write_profiles__replaces_block_only(tmp_path, reference_dir):
     assert {s.profile for s in loaded.demand.streams if s.profile} == set(profiles.values())
     path.write_text(head + tail)
     with pytest.raises(ValueError, match="needs one block"):
-        heavy.write_profiles(path, heavy.Fit(profiles, 2.5, 1800.0))
+        heavy.write_profiles(path, heavy.Fit(profiles, {"all": 2.5}, 1800.0, "all"))
 
 
 def test_ks_pvalues__generated_paper_against_published(reference_dir):
