@@ -109,4 +109,3 @@ def restore_phases(net_file: str | Path, sha1: str) -> Path:
     tmp.write_bytes(data)
     tmp.replace(target)
     return target
-

@@ -6,7 +6,10 @@ from sumo_bridge.extra import require_extra
 
 
 def test_require_extra__names_the_package_the_extra_and_each_missing_module():
-    with pytest.raises(ImportError, match=r"pkg needs the traffic extra: pip install 'aifjax\[traffic\]' \(missing: no_such_a, no_such_b\)"):  # noqa: E501
+    with pytest.raises(
+        ImportError,
+        match=r"pkg needs the traffic extra: pip install 'aifjax\[traffic\]' \(missing: no_such_a, no_such_b\)",
+    ):  # noqa: E501
         require_extra("pkg", ("numpy", "no_such_a", "no_such_b"))
 
 
