@@ -31,7 +31,7 @@ def test_main__write_reproduces_committed_scenario(tmp_path, reference_dir):
     assert len(rows) == 8
     assert all(float(r[4]) > 0.05 for r in rows)
     assert min(float(r[3]) for r in rows) < 0.05  # m(t)-proportional bus e_to_w is rejected
-    assert "gap shape k-hat = " in proc.stdout
+    assert "gap shape k-hat per route: e_to_w " in proc.stdout  # the default: a shape per route
 
 
 def test_main__mismatched_counts_exit_2(tmp_path, reference_dir):
