@@ -6,10 +6,11 @@ from sumo_bridge.extra import require_extra
 
 
 def test_require_extra__names_the_package_the_extra_and_each_missing_module():
-    with pytest.raises(
-        ImportError,
-        match=r"pkg needs the traffic extra: pip install 'aifjax\[traffic\]' \(missing: no_such_a, no_such_b\)",
-    ):  # noqa: E501
+    message = (
+        r"pkg needs the traffic extra: pip install 'aifjax\[traffic\]' "
+        r"\(missing: no_such_a, no_such_b\)"
+    )
+    with pytest.raises(ImportError, match=message):
         require_extra("pkg", ("numpy", "no_such_a", "no_such_b"))
 
 
