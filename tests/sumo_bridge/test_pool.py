@@ -133,10 +133,14 @@ def test_pool__crash_twice_records_failure_and_others_finish(paper):
     assert len(errors) == 2
 
 
+HANG_TIMEOUT_S = 8.0  # a worker silent this long is hung (SUMO starts in well under that)
+
+
 def test_pool__streaming_hang_is_detected_while_the_other_row_goes_on(shared_pool, paper):
     with shared_pool(paper, workers=2, max_ticks=12) as clean_pool:
         clean = run_batch(paper, [3, 4], _alternate, pool=clean_pool)
-    with SumoPool(paper, workers=2, timeout_s=2.0, max_ticks=12) as pool:
+    # the deadline leaves a loaded machine time to start SUMO; the injected hang lasts an hour
+    with SumoPool(paper, workers=2, timeout_s=HANG_TIMEOUT_S, max_ticks=12) as pool:
         hung = run_batch(
             paper, [3, 4], _alternate, pool=pool, min_ready=1, faults={0: ("hang", 2, 1)}
         )
@@ -149,14 +153,14 @@ def test_pool__streaming_hang_is_detected_while_the_other_row_goes_on(shared_poo
 
 
 def test_pool__hang_times_out_and_is_retried(paper):
-    with SumoPool(paper, workers=1, timeout_s=2.0, max_ticks=6) as pool:
+    with SumoPool(paper, workers=1, timeout_s=HANG_TIMEOUT_S, max_ticks=6) as pool:
         t0 = time.monotonic()
         (result,) = run_batch(paper, [3], _alternate, pool=pool, faults={0: ("hang", 2, 1)})
         elapsed = time.monotonic() - t0
         errors = pool.errors
     assert len(errors) == 1 and "hung" in str(errors[0]) and "seed 3" in str(errors[0])
     assert result.summary.retried and result.summary.n_ticks == 6
-    assert 2.0 <= elapsed < 30
+    assert HANG_TIMEOUT_S <= elapsed < HANG_TIMEOUT_S + 30
 
 
 def test_pool__worker_killed_mid_run_is_replaced(paper):
