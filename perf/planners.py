@@ -152,13 +152,11 @@ def episode(
     return worst
 
 
-def compare_si(w: World, config: SIConfig, steps: int = 3, seed: int = 0) -> dict[str, float]:
-    """aifjax's ``sophisticated_search`` against pymdp's ``si_policy_search``."""
+def pymdp_si_search(config: SIConfig):
+    """pymdp's ``si_policy_search`` with the settings of ``config``."""
     from pymdp.planning.si import si_policy_search
 
-    st, model = _model(w)
-    ours = jax.jit(lambda qs: sophisticated_search(st, model, qs, config).q_pi)
-    search = si_policy_search(
+    return si_policy_search(
         horizon=config.horizon,
         max_branching=config.max_branching,
         policy_prune_threshold=config.policy_prune_threshold,
@@ -169,6 +167,13 @@ def compare_si(w: World, config: SIConfig, steps: int = 3, seed: int = 0) -> dic
         gamma=config.gamma,
         topk_obsspace=config.topk_obs,
     )
+
+
+def compare_si(w: World, config: SIConfig, steps: int = 3, seed: int = 0) -> dict[str, float]:
+    """aifjax's ``sophisticated_search`` against pymdp's ``si_policy_search``."""
+    st, model = _model(w)
+    ours = jax.jit(lambda qs: sophisticated_search(st, model, qs, config).q_pi)
+    search = pymdp_si_search(config)
     agent = _agent(w, policy_len=1)
     return episode(w, lambda k, q: ours(q), lambda k, a, q: search(a, q)[0], agent, steps, seed)
 

@@ -27,20 +27,11 @@ def si_depth3_timing(
 ) -> list[dict]:
     """Per batch size: compile s and median us of a planning step, aifjax's and pymdp's."""
     from pymdp.agent import Agent
-    from pymdp.planning.si import si_policy_search
 
     w = getattr(planners, world)()
     st, model = planners._model(w)
     ours = jax.jit(jax.vmap(lambda qs: sophisticated_search(st, model, qs, config).q_pi))
-    search = si_policy_search(
-        horizon=config.horizon,
-        max_branching=config.max_branching,
-        policy_prune_threshold=config.policy_prune_threshold,
-        observation_prune_threshold=config.observation_prune_threshold,
-        entropy_stop_threshold=config.entropy_stop_threshold,
-        prune_penalty=config.prune_penalty,
-        gamma=config.gamma,
-    )
+    search = planners.pymdp_si_search(config)
     rows = []
     for b in batch_sizes:
         qs = tuple(jnp.broadcast_to(jnp.asarray(d), (b, d.shape[0])) for d in w.D)
