@@ -33,8 +33,8 @@ import numpy as np
 from jax.scipy.special import logsumexp
 
 from aifjax import mdp
-from aifjax.filtering import model_log_likelihood
 from aifjax.observation import mvn_log_pdf
+from aifjax.smoothing import window_log_lik
 from aifjax.types import Array, GaussianObs, Model
 
 _TINY = float(np.finfo(np.float64).eps)
@@ -177,16 +177,7 @@ def smooth_model(model: Model, prior: Array, obs: Array, actions: Array) -> HMMP
       S), as ``aifjax.smoothing.Smoothed``) and log_evidence (F,) per factor (their sum is the
       model's).
     """
-    t_len = np.shape(obs)[0]
-    if np.shape(actions) != (t_len - 1,):
-        raise ValueError(
-            f"actions must have shape (T-1,) = ({t_len - 1},), got shape {np.shape(actions)}"
-        )
-    if np.shape(prior) != np.shape(model.initial):
-        raise ValueError(
-            f"prior must have shape (F, S) = {np.shape(model.initial)}, got {np.shape(prior)}"
-        )
-    lls = jax.vmap(lambda o: model_log_likelihood(model, o))(obs)  # (T, F, S)
+    lls = window_log_lik(model, prior, obs, actions)  # (T, F, S)
     trans = model.transitions[:, jnp.asarray(actions, jnp.int32)]  # (F, T-1, S, S)
     post = jax.vmap(hmm_smooth, in_axes=(0, 0, 1))(jnp.asarray(prior), trans, lls)
     return post._replace(

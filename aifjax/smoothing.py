@@ -34,15 +34,9 @@ class Smoothed(NamedTuple):
     pairs: Array  # (T-1, F, S, S) q(s_t = i, s_{t+1} = j | o_{1:T})
 
 
-def smooth(model: Model, prior: Array, obs: Array, actions: Array) -> Smoothed:
-    """Filter forward and smooth backward over a window.
-
-    Args:
-      model: the generative model (its transitions and observation models).
-      prior: (F, S) belief before the first observation.
-      obs: (T, F, O) Gaussian or (T, F) categorical observations, one per step.
-      actions: (T-1,) int joint action taken between consecutive observations.
-    """
+def window_log_lik(model: Model, prior: Array, obs: Array, actions: Array) -> Array:
+    """Each step's log-likelihood per factor and state (T, F, S) of a window of T observations
+    and its T-1 actions, after checking their shapes against ``prior`` (F, S)."""
     t_len = np.shape(obs)[0]
     if np.shape(actions) != (t_len - 1,):
         raise ValueError(
@@ -52,7 +46,19 @@ def smooth(model: Model, prior: Array, obs: Array, actions: Array) -> Smoothed:
         raise ValueError(
             f"prior must have shape (F, S) = {np.shape(model.initial)}, got shape {np.shape(prior)}"
         )
-    lls = jax.vmap(lambda o: model_log_likelihood(model, o))(obs)  # (T, F, S)
+    return jax.vmap(lambda o: model_log_likelihood(model, o))(obs)
+
+
+def smooth(model: Model, prior: Array, obs: Array, actions: Array) -> Smoothed:
+    """Filter forward and smooth backward over a window.
+
+    Args:
+      model: the generative model (its transitions and observation models).
+      prior: (F, S) belief before the first observation.
+      obs: (T, F, O) Gaussian or (T, F) categorical observations, one per step.
+      actions: (T-1,) int joint action taken between consecutive observations.
+    """
+    lls = window_log_lik(model, prior, obs, actions)  # (T, F, S)
     acts = jnp.asarray(actions, jnp.int32)
 
     def forward(belief, xs):
